@@ -38,3 +38,41 @@ def test_draws_are_standard_normal():
     for t in (2.0, 3.0):
         p = 2 * stats.norm.sf(t)
         assert abs(np.mean(np.abs(z) > t) - p) < 4 * np.sqrt(p / z.size)
+
+
+def _ndtri_three_selects(p):
+    """AS 241 with every branch computed on every lane and then selected (the former form)."""
+    from sdlcs_jax._normal import _A, _B, _C, _D, _E, _F, _poly
+
+    q = p - 0.5
+    r = 0.180625 - q * q
+    central = q * _poly(_A, r) / _poly(_B, r)
+    s = jnp.sqrt(-jnp.log(jnp.minimum(p, 1.0 - p)))
+    tail = jnp.where(
+        s <= 5.0, _poly(_C, s - 1.6) / _poly(_D, s - 1.6), _poly(_E, s - 5.0) / _poly(_F, s - 5.0)
+    )
+    return jnp.where(jnp.abs(q) <= 0.425, central, jnp.where(q < 0, -tail, tail))
+
+
+def test_ndtri_equals_the_select_form_bit_for_bit():
+    # every branch, its boundaries, and a far-tail lane among ordinary ones (the lax.cond path)
+    p = np.concatenate(
+        [
+            np.random.default_rng(0).uniform(size=5000),
+            [0.075, 0.925, 0.0749999, 0.9250001, 1.3e-11, 1.4e-11, 1.5e-11, 2.0**-53],
+            [1 - 2.0**-53, 1 - 1e-12, 0.5],
+        ]
+    )
+    ref = np.asarray(jax.jit(_ndtri_three_selects)(jnp.asarray(p)))
+    got = np.asarray(jax.jit(ndtri)(jnp.asarray(p)))
+    assert np.array_equal(got, ref)
+    # a batch with no far-tail lane takes the other side of the cond
+    mid = p[:5000]
+    assert np.array_equal(np.asarray(jax.jit(ndtri)(jnp.asarray(mid))), ref[:5000])
+    # under vmap the cond becomes a select: same numbers
+    got_v = np.asarray(jax.jit(jax.vmap(ndtri))(jnp.asarray(p.reshape(-1, 1)))).ravel()
+    assert np.array_equal(got_v, got)
+    # and the far tail is right (scipy as the independent reference)
+    far = p < 1.4e-11
+    assert far.sum() == 2
+    np.testing.assert_allclose(got[far], stats.norm.ppf(p[far]), rtol=5e-15)

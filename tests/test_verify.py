@@ -316,3 +316,37 @@ def test_multiple_solution_count_on_the_box(push, expected):
 def test_diagonal_lcps_are_unique():
     report = verify(_benchmark_plan("cartpole_softwalls"), 2000)
     assert report.solver == "Diagonal" and report.multiple_solution_lcps == 0
+
+
+def test_kept_trajectories_and_bands():
+    """`keep` returns the first samples' states (the same as `trajectories`), and the bands
+    hold their stated share of them at every step."""
+    plan = terminal_plan(0.2)
+    report = verify(plan, 5000, seed=3, keep=2000, band_levels=(0.9, 0.99))
+    X = report.trajectories
+    assert X.shape == (2000, N + 1, 2)
+    np.testing.assert_allclose(X, trajectories(plan, 2000, seed=3)["x"], rtol=0, atol=1e-12)
+    # the initial states are x0 ~ N(x0, Sigma0)
+    np.testing.assert_allclose(X[:, 0].mean(axis=0), [0.2, 0.0], atol=4 * np.sqrt(1e-3 / 2000))
+    for level, (lo, hi) in report.bands.items():
+        assert lo.shape == hi.shape == (N + 1, 2) and np.all(lo <= hi)
+        inside = np.mean((X >= lo) & (X <= hi), axis=0)
+        assert np.all(np.abs(inside - level) <= 2 / 2000)
+    # the kept states have the analytic spread at the final step
+    _, covs = analytic_moments()
+    sd = np.std(X[:, N, 0])
+    assert abs(sd / np.sqrt(covs[N, 0, 0]) - 1) < 4 / np.sqrt(2 * 2000)
+    assert verify(plan, 5000, seed=3).trajectories is None
+
+
+def test_progress_bar_only_when_asked(capsys):
+    plan = terminal_plan(0.2)
+    verify(plan, 3000, seed=0, chunk_size=1024, progress=True)
+    err = capsys.readouterr().err
+    assert "verify linear_test" in err and "3,000/3,000" in err and err.endswith("\n")
+    verify(plan, 3000, seed=0, progress=False)
+    check(plan, delta=0.2, max_samples=4096, progress=False)
+    assert capsys.readouterr().err == ""
+    # the default is off when stderr is not a terminal (as under pytest)
+    verify(plan, 3000, seed=0)
+    assert capsys.readouterr().err == ""

@@ -1,5 +1,7 @@
 """SDLCS / Task construction: validation messages, Euler discretisation, helpers."""
 
+import re
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -81,6 +83,31 @@ def test_horizon_must_be_positive_integer():
     _, task = systems.get("sliding_box")
     with pytest.raises(ValueError, match=r"Task\.horizon: expected a positive integer, got -3"):
         task.replace(horizon=-3)
+
+
+def test_horizon_bounded():
+    _, task = systems.get("sliding_box")
+    with pytest.raises(
+        ValueError, match=r"Task\.horizon: expected at most 100000 steps, got 100001"
+    ):
+        task.replace(horizon=100_001)
+
+
+@pytest.mark.parametrize("x0", [[0.0], [0.0, 1.0, 2.0], [[0.0, 1.0]]])
+def test_x0_shape_error_names_x0_and_both_shapes(x0):
+    # nx comes from Q (2 x 2 for the sliding box): a wrong x0 is x0's error, not Sigma0's
+    _, task = systems.get("sliding_box")
+    shape = np.shape(x0)
+    with pytest.raises(
+        ValueError, match=rf"^Task\.x0: expected shape \(2,\), got {re.escape(str(shape))}$"
+    ):
+        task.replace(x0=x0)
+
+
+def test_q_must_be_square():
+    _, task = systems.get("sliding_box")
+    with pytest.raises(ValueError, match=r"Task\.Q: expected a square matrix, got shape \(2, 3\)"):
+        task.replace(Q=np.ones((2, 3)))
 
 
 def test_lambda_u_above_big_m_rejected():

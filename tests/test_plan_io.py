@@ -2,6 +2,10 @@
 
 import copy
 import json
+import os
+import re
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +15,15 @@ from hypothesis import strategies as st
 import sdlcs_jax as sj
 from sdlcs_jax import systems
 from sdlcs_jax._plan import plan_from_inputs
-from sdlcs_jax._plan_io import load_plan, plan_from_dict, plan_to_dict, save_plan
+from sdlcs_jax._plan_io import (
+    load_plan,
+    parse_json,
+    plan_from_dict,
+    plan_to_dict,
+    save_plan,
+    write_json_atomic,
+)
+from sdlcs_jax._task import MAX_HORIZON
 
 
 def _plan(name="sliding_box"):
@@ -106,6 +118,13 @@ def _mutate(data, path, value=None, delete=False):
     return data
 
 
+def _deep_list(depth):
+    value = []
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
 BASE = plan_to_dict(_plan())
 
 BAD_CASES = [
@@ -128,44 +147,105 @@ BAD_CASES = [
     (("task", "lambda_u"), [200.0, 1.0, 1.0], r"task\.lambda_u: expected bounds in \(0, big_m"),
     (("task", "sigma_y"), "some", r"task\.sigma_y: expected one of paper, parametric, full"),
     (("task", "constraints", 0, "when"), [0, 99], r"task\.constraints\[0\]\.when: steps must"),
+    # integers beyond float64 (1e400) and beyond any sensible horizon
+    (
+        ("task", "epsilon"),
+        10**400,
+        r"task\.epsilon: expected a finite number, got an integer of 401",
+    ),
+    (("system", "param_std", "mu"), -(10**400), r"system\.param_std\.mu: expected a finite num"),
+    (("arrays", "u", 2, 0), 10**400, r"arrays\.u\[2\]\[0\]: expected a finite number"),
+    (
+        ("task", "horizon"),
+        10**400,
+        rf"task\.horizon: expected a positive integer at most {MAX_HORIZON}, got an integer of 401",
+    ),
+    (
+        ("task", "horizon"),
+        MAX_HORIZON + 1,
+        rf"task\.horizon: expected a positive integer at most {MAX_HORIZON}, got {MAX_HORIZON + 1}",
+    ),
+    (("plan", "settings", "deep"), _deep_list(40), r"plan\.settings\.deep(\[0\])+: nested deeper"),
+    # every step's covariance, and the initial state
+    (
+        ("arrays", "Sigma_x", 7),
+        [[1.0, 0.5], [0.0, 1.0]],
+        r"arrays\.Sigma_x\[7\]: covariance must be sy",
+    ),
+    (
+        ("arrays", "Sigma_x", 20),
+        [[1.0, 0.0], [0.0, -1e-6]],
+        r"arrays\.Sigma_x\[20\]: covariance must",
+    ),
+    (("arrays", "x", 0, 1), BASE["task"]["x0"][1] + 1e-3, r"arrays\.x\[0\]: expected task\.x0 = "),
 ]
 
 
-@pytest.mark.parametrize("path, value, message", BAD_CASES)
-def test_malformed_field_is_named(tmp_path, path, value, message):
-    bad = _mutate(BASE, path, value)
+def _case_id(path, value) -> str:
+    shown = repr(value)
+    return ".".join(map(str, path)) + "=" + (shown if len(shown) <= 20 else shown[:17] + "...")
+
+
+def _edited_text(old, new):
+    text = json.dumps(BASE)
+    assert old in text
+    return text.replace(old, new, 1)
+
+
+# Every malformed-file case: (file text, message after "<file>: "). tests/test_cli.py runs the
+# same table through `sdlcs verify`.
+MALFORMED_FILES = [
+    *(
+        pytest.param(json.dumps(_mutate(BASE, path, value)), message, id=_case_id(path, value))
+        for path, value, message in BAD_CASES
+    ),
+    *(
+        pytest.param(json.dumps(_mutate(BASE, path, delete=True)), message, id=f"missing-{name}")
+        for path, name, message in [
+            (("task", "epsilon"), "epsilon", r"task: missing field\(s\) epsilon"),
+            (("arrays",), "arrays", r"top level: missing field\(s\) arrays"),
+            (("system", "V"), "V", r"system: missing field\(s\) V"),
+        ]
+    ),
+    pytest.param(
+        json.dumps(_mutate(BASE, ("task", "colour"), "red")),
+        r"task: unknown field\(s\) colour",
+        id="extra-task.colour",
+    ),
+    *(
+        pytest.param(
+            _edited_text('"epsilon": 0.01', f'"epsilon": {token}'),
+            rf"task\.epsilon: expected a finite number, got {token}",
+            id=token,
+        )
+        for token in ("NaN", "Infinity", "-Infinity")
+    ),
+    pytest.param(
+        _edited_text(f'"x0": [{BASE["task"]["x0"][0]!r}', '"x0": [NaN'),
+        r"task\.x0\[0\]: expected a finite number, got NaN",
+        id="NaN-in-array",
+    ),
+    pytest.param(
+        _edited_text('"epsilon": 0.01', '"epsilon": 1' + "0" * 400),
+        r"task\.epsilon: expected a finite number, got an integer of 401 digits",
+        id="huge-integer-literal",
+    ),
+]
+
+
+@pytest.mark.parametrize("text, message", MALFORMED_FILES)
+def test_malformed_file_names_file_and_field(tmp_path, text, message):
     f = tmp_path / "x.json"
-    f.write_text(json.dumps(bad))
-    with pytest.raises(sj.PlanFileError, match=rf"^{f}: {message}"):
-        load_plan(f)
-
-
-@pytest.mark.parametrize(
-    "path, message",
-    [
-        (("task", "epsilon"), r"task: missing field\(s\) epsilon"),
-        (("arrays",), r"top level: missing field\(s\) arrays"),
-        (("system", "V"), r"system: missing field\(s\) V"),
-    ],
-)
-def test_missing_field(path, message):
-    with pytest.raises(sj.PlanFileError, match=message):
-        plan_from_dict(_mutate(BASE, path, delete=True), "f.json")
-
-
-def test_extra_field():
-    bad = _mutate(BASE, ("task", "colour"), "red")
-    with pytest.raises(sj.PlanFileError, match=r"f\.json: task: unknown field\(s\) colour"):
-        plan_from_dict(bad, "f.json")
-
-
-@pytest.mark.parametrize("token", ["NaN", "Infinity", "-Infinity"])
-def test_nan_and_infinity_rejected(tmp_path, token):
-    text = json.dumps(BASE).replace('"epsilon": 0.01', f'"epsilon": {token}')
-    f = tmp_path / "n.json"
     f.write_text(text)
-    with pytest.raises(sj.PlanFileError, match=rf"{f}: not valid JSON: {token} is not valid"):
+    with pytest.raises(sj.PlanFileError, match=rf"^{re.escape(str(f))}: {message}"):
         load_plan(f)
+
+
+def test_nan_in_settings_named():
+    data = _mutate(BASE, ("plan", "settings", "beta"), "@")
+    text = json.dumps(data).replace('"beta": "@"', '"beta": [1, NaN]')
+    with pytest.raises(sj.PlanFileError, match=r"f: plan\.settings\.beta\[1\]: expected a finite"):
+        plan_from_dict(parse_json(text, "f"), "f")
 
 
 def test_duplicate_keys_and_garbage_rejected(tmp_path):
@@ -180,52 +260,189 @@ def test_duplicate_keys_and_garbage_rejected(tmp_path):
         load_plan(tmp_path / "missing.json")
 
 
-def test_atomic_write_leaves_nothing_on_failure(tmp_path):
-    from sdlcs_jax._plan_io import write_json_atomic
+def test_stored_plans_load():
+    # the stricter checks (x[0] = x0 to the solver's tolerance, every Sigma_x[k] PSD) accept
+    # every plan the planners wrote
+    files = sorted((Path(__file__).parents[1] / "verify" / "plans").glob("*.json"))
+    assert len(files) >= 30
+    for f in files:
+        plan = load_plan(f)
+        np.testing.assert_allclose(plan.x[0], plan.task.x0, rtol=1e-6, atol=1e-6)
 
+
+def test_atomic_write_leaves_nothing_on_failure(tmp_path):
     target = tmp_path / "out.json"
     with pytest.raises(ValueError):
         write_json_atomic(target, {"x": float("nan")})
     assert list(tmp_path.iterdir()) == []
 
 
-def _leaves(data, prefix=()):
+def _mode(path) -> int:
+    return path.stat().st_mode & 0o7777
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_atomic_write_mode_follows_umask(tmp_path, umask):
+    old = os.umask(umask)
+    try:
+        write_json_atomic(tmp_path / "atomic.json", {"a": 1})
+        with open(tmp_path / "plain.json", "w") as f:  # the reference: what open() does
+            f.write("{}")
+    finally:
+        os.umask(old)
+    assert _mode(tmp_path / "atomic.json") == _mode(tmp_path / "plain.json") == 0o666 & ~umask
+    assert json.loads((tmp_path / "atomic.json").read_text()) == {"a": 1}
+
+
+def test_atomic_write_keeps_mode_of_replaced_file(tmp_path):
+    target = tmp_path / "p.json"
+    target.write_text("{}")
+    target.chmod(0o640)
+    write_json_atomic(target, {"b": 2})
+    assert _mode(target) == 0o640 and json.loads(target.read_text()) == {"b": 2}
+
+
+# --- fuzzing: random edits of a valid plan never escape as anything but PlanFileError ---------
+
+
+def _get(data, path):
+    for key in path:
+        data = data[key]
+    return data
+
+
+def _nodes(data, prefix=()):
+    """Paths to every object, list and value in `data` (a few positions of each long list)."""
+    yield prefix
     if isinstance(data, dict):
         for k, v in data.items():
-            yield from _leaves(v, prefix + (k,))
+            yield from _nodes(v, prefix + (k,))
     elif isinstance(data, list) and data:
-        # sample a few positions of long lists to keep the space small
-        for i in sorted({0, len(data) - 1}):
-            yield from _leaves(data[i], prefix + (i,))
-    else:
-        yield prefix
+        for i in sorted({0, len(data) // 2, len(data) - 1}):
+            yield from _nodes(data[i], prefix + (i,))
 
 
-LEAVES = list(_leaves(BASE))
-JUNK = st.one_of(
+NODES = list(_nodes(BASE))
+LEAVES = [p for p in NODES if not isinstance(_get(BASE, p), (dict, list))]
+TEXT = (json.dumps(BASE, indent=1) + "\n").encode()
+SCALARS = st.one_of(
     st.none(),
     st.booleans(),
-    st.integers(-5, 5),
-    st.floats(allow_nan=False, allow_infinity=False, width=64),
+    st.integers(),  # unbounded, but rarely beyond 2**128
+    st.integers(-(10**400), 10**400),  # mostly beyond float64
+    st.sampled_from([2**63, 2**64 + 1, MAX_HORIZON + 1, 10**9, 0, -1]),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.sampled_from([1.7976931348623157e308, -1e308, 1e300, 5e-324, -0.0]),
     st.text(max_size=5),
-    st.lists(st.integers(0, 3), max_size=3),
-    st.dictionaries(st.text(max_size=3), st.integers(), max_size=2),
+)
+VALUES = st.recursive(
+    SCALARS,
+    lambda kids: st.one_of(
+        st.lists(kids, max_size=4), st.dictionaries(st.text(max_size=4), kids, max_size=3)
+    ),
+    max_leaves=8,
+)
+# replace a value by another scalar; replace a node (a whole object or list, or a value) by any
+# JSON, delete it, or add a key (to an object) or an element (to a list), at any depth
+EDITS = st.one_of(
+    st.tuples(st.just("replace"), st.sampled_from(LEAVES), SCALARS, st.just("")),
+    st.tuples(
+        st.sampled_from(("replace", "delete", "add")),
+        st.sampled_from(NODES),
+        VALUES,
+        st.one_of(st.sampled_from(["format", "u", "x0", "risk"]), st.text(max_size=6)),
+    ),
+)
+# truncate, flip bits of a byte, overwrite a byte with JSON syntax, insert bytes, cut bytes
+TEXT_EDITS = st.tuples(
+    st.sampled_from(("truncate", "flip", "syntax", "insert", "cut")),
+    st.integers(0, len(TEXT)),
+    st.integers(1, 255),
+    st.binary(min_size=1, max_size=4),
+)
+FUZZ = settings(
+    max_examples=200,
+    deadline=None,
+    derandomize=True,  # the same examples on every run: CI is deterministic
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
 )
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.sampled_from(LEAVES), JUNK, st.booleans()), min_size=1, max_size=3))
-def test_fuzzed_files_fail_cleanly(mutations):
-    data = BASE
-    for path, value, delete in mutations:
+def _edit(data, edit):
+    kind, path, value, key = edit
+    if kind == "replace" and not path:
+        return value
+    data = copy.deepcopy(data)
+    if kind == "add":
+        node = data
+        for k in path:
+            node = node[k]
+        if isinstance(node, dict):
+            node[key] = value
+        else:
+            node.append(value)  # AttributeError on a scalar: the caller skips this edit
+        return data
+    return _mutate(data, path, value, delete=kind == "delete")
+
+
+def _edit_text(text: bytes, edit) -> bytes:
+    kind, at, byte, chunk = edit
+    at = min(at, len(text))
+    if kind == "truncate":
+        return text[:at]
+    if kind == "insert":
+        return text[:at] + chunk + text[at:]
+    if kind == "cut":
+        return text[:at] + text[at + byte % 16 :]
+    if at == len(text):
+        return text
+    new = text[at] ^ byte if kind == "flip" else b'{}[],:"-.e0 tnfNI'[byte % 17]
+    return text[:at] + bytes([new]) + text[at + 1 :]
+
+
+def _loads_or_fails_cleanly(text: bytes) -> None:
+    with tempfile.TemporaryDirectory() as d:
+        f = Path(d) / "fuzz.json"
+        f.write_bytes(text)
         try:
-            data = _mutate(data, path, value, delete=delete)
-        except (KeyError, IndexError, TypeError):
-            continue
-    try:
-        plan_from_dict(data, "fuzz.json")
-    except sj.PlanFileError:
-        pass
+            plan = load_plan(f)
+        except sj.PlanFileError as exc:
+            assert str(exc).startswith(f"{f}: "), exc
+            return
+    # what the loader accepts is a valid plan: it is written and read back unchanged
+    _assert_same(plan, plan_from_dict(json.loads(json.dumps(plan_to_dict(plan)))))
+
+
+@FUZZ
+@given(st.lists(EDITS, min_size=1, max_size=3))
+def test_fuzzed_structure_fails_cleanly(edits):
+    data = BASE
+    for edit in edits:
+        try:
+            data = _edit(data, edit)
+        except (KeyError, IndexError, TypeError, AttributeError):
+            continue  # the path no longer exists after an earlier edit
+    _loads_or_fails_cleanly(json.dumps(data).encode())
+
+
+@FUZZ
+@given(st.lists(TEXT_EDITS, min_size=1, max_size=3))
+def test_fuzzed_text_fails_cleanly(edits):
+    text = TEXT
+    for edit in edits:
+        text = _edit_text(text, edit)
+    _loads_or_fails_cleanly(text)
+
+
+def test_fuzz_edits_reach_the_known_crashes():
+    # the edits above can produce the inputs that once escaped as OverflowError / MemoryError
+    assert ("task", "epsilon") in NODES and ("task", "horizon") in NODES
+    assert ("arrays", "Sigma_x", 0) in NODES and ("plan", "settings") in NODES
+    for value in (10**400, MAX_HORIZON + 1):
+        data = _edit(BASE, ("replace", ("task", "horizon"), value, ""))
+        with pytest.raises(sj.PlanFileError, match=r"task\.horizon: expected a positive integer"):
+            plan_from_dict(data, "f")
 
 
 def test_plan_inputs_outside_bounds_rejected():

@@ -1,7 +1,8 @@
 """Plan files: versioned, self-contained JSON, validated strictly, written atomically.
 
-A plan file is data: it is parsed as JSON (NaN and Infinity rejected), checked field by field,
-and never executed or unpickled. The format is ``"sdlcs-plan/1"``:
+A plan file is data: it is parsed as JSON (NaN, Infinity and numbers beyond float64 rejected,
+naming the field), checked field by field, and never executed or unpickled. The format is
+``"sdlcs-plan/1"``:
 
 - ``system``: ``kind`` ("benchmark": rebuilt from the registered model at the stored physical
   parameters, and checked against the stored matrices; "affine": a user's system, nominal
@@ -30,7 +31,7 @@ import numpy as np
 from ._errors import PlanFileError
 from ._lcs import _LCS_FIELDS, SDLCS, AffineModel, lcs_shapes
 from ._plan import METHODS, Plan
-from ._task import SIGMA_Y_MODES, StateConstraint, Task
+from ._task import MAX_HORIZON, SIGMA_Y_MODES, StateConstraint, Task
 
 FORMAT = "sdlcs-plan/1"
 REPORT_FORMAT = "sdlcs-report/1"
@@ -68,6 +69,7 @@ _TASK = (
 _CONSTRAINT = ("name", "a", "b", "risk", "when")
 _PLAN = ("method", "solver", "status", "gap", "objective", "solve_time", "settings")
 _ARRAYS = ("u", "x", "lam", "z", "Sigma_x", "psi")
+_SETTINGS_DEPTH = 32  # plan.settings nests a few levels; deeper is a corrupted file
 
 
 # --- writing -------------------------------------------------------------------------------
@@ -168,12 +170,16 @@ def _is_benchmark_model(system: SDLCS) -> bool:
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
-    """Write `data` as JSON to `path` atomically (a temporary file, then a rename)."""
+    """Write `data` as JSON to `path` atomically (a temporary file, then a rename).
+
+    The file gets the mode `open(path, "w")` would give it.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(data, indent=1, allow_nan=False) + "\n"
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, _open_mode(path))
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()
@@ -183,6 +189,22 @@ def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _open_mode(path: Path) -> int:
+    """The mode `open(path, "w")` would leave: the old file's, or 0o666 less the umask.
+
+    (mkstemp creates its file 0o600, which would make every plan private to its writer.)
+    """
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        pass
+    # reading the umask means setting it: restore it at once (a file another thread creates
+    # in between gets the stricter 0o077)
+    umask = os.umask(0o077)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def save_plan(plan: Plan, path: str | os.PathLike) -> None:
@@ -214,9 +236,14 @@ class _Reader:
         return value
 
     def number(self, value, where: str, *, positive=False, nonneg=False) -> float:
+        if isinstance(value, _NonFinite):
+            self.fail(where, f"expected a finite number, got {value}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             self.fail(where, f"expected a number, got {_kind(value)}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            self.fail(where, f"expected a finite number, got {_short(value)} (beyond float64)")
         if not math.isfinite(value):
             self.fail(where, f"expected a finite number, got {value}")
         if positive and not value > 0:
@@ -225,10 +252,12 @@ class _Reader:
             self.fail(where, f"expected a non-negative number, got {value!r}")
         return value
 
-    def integer(self, value, where: str, *, positive=False) -> int:
+    def integer(self, value, where: str, *, positive=False, maximum: int | None = None) -> int:
+        what = "a positive integer" if positive else "an integer"
         if isinstance(value, bool) or not isinstance(value, int) or (positive and value < 1):
-            what = "a positive integer" if positive else "an integer"
-            self.fail(where, f"expected {what}, got {value!r}")
+            self.fail(where, f"expected {what}, got {_short(value)}")
+        if maximum is not None and value > maximum:
+            self.fail(where, f"expected {what} at most {maximum}, got {_short(value)}")
         return value
 
     def string(self, value, where: str, choices=None) -> str:
@@ -274,12 +303,29 @@ class _Reader:
 
     def covariance(self, value, where: str, n: int) -> np.ndarray:
         M = self.array(value, where, (n, n))
+        self.psd(M, where)
+        return M
+
+    def psd(self, M: np.ndarray, where: str) -> None:
+        """`M` (n, n) is a covariance: symmetric and positive semidefinite (to rounding)."""
         if not np.allclose(M, M.T, rtol=1e-10, atol=1e-300):
             self.fail(where, "covariance must be symmetric")
         scale = max(float(np.max(np.abs(M))), 1e-300) if M.size else 1.0
         if M.size and np.linalg.eigvalsh(M).min() < -1e-12 * scale:
             self.fail(where, "covariance must be positive semidefinite")
-        return M
+
+    def settings(self, value, where: str, depth: int = 0) -> None:
+        """Free-form planner settings: any JSON with finite numbers, nested a few levels."""
+        if depth > _SETTINGS_DEPTH:
+            self.fail(where, f"nested deeper than {_SETTINGS_DEPTH} levels")
+        if isinstance(value, dict):
+            for k, v in value.items():
+                self.settings(v, f"{where}.{k}", depth + 1)
+        elif isinstance(value, list):
+            for i, v in enumerate(value):
+                self.settings(v, f"{where}[{i}]", depth + 1)
+        elif isinstance(value, _NonFinite):
+            self.fail(where, f"expected a finite number, got {value}")
 
     def probability(self, value, where: str) -> float:
         p = self.number(value, where)
@@ -291,8 +337,12 @@ class _Reader:
 def _kind(value) -> str:
     if value is None:
         return "null"
+    if isinstance(value, _NonFinite):
+        return f"number {value}"
     if isinstance(value, bool):
         return f"boolean {value}"
+    if isinstance(value, int) and abs(value) >= 10**20:
+        return _short(value)
     if isinstance(value, (int, float)):
         return f"number {value!r}"
     if isinstance(value, str):
@@ -302,12 +352,29 @@ def _kind(value) -> str:
     return type(value).__name__
 
 
-def _reject_constant(name: str):
-    raise ValueError(f"{name} is not valid JSON")
+def _short(value) -> str:
+    """`repr(value)`, except that an integer of hundreds of digits is not printed in full."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**20:
+        sign = "a negative" if value < 0 else "an"
+        return f"{sign} integer of {len(str(abs(value)))} digits"
+    return repr(value)
+
+
+class _NonFinite:
+    """A NaN or Infinity token of the file, kept so that validation can name its field."""
+
+    __slots__ = ("token",)
+
+    def __init__(self, token: str):
+        self.token = token
+
+    def __repr__(self) -> str:
+        return self.token
 
 
 def parse_json(text: str, source: str) -> Any:
-    """Strict JSON: NaN, Infinity and duplicate keys are errors."""
+    """Strict JSON: duplicate keys are errors; NaN and Infinity (not JSON) are parsed as
+    markers that every field check rejects, so that the message names the field."""
 
     def no_duplicates(pairs):
         keys = [k for k, _ in pairs]
@@ -317,7 +384,7 @@ def parse_json(text: str, source: str) -> Any:
         return dict(pairs)
 
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=no_duplicates)
+        return json.loads(text, parse_constant=_NonFinite, object_pairs_hook=no_duplicates)
     except (ValueError, RecursionError) as exc:
         raise PlanFileError(f"{source}: not valid JSON: {exc}") from None
 
@@ -419,7 +486,7 @@ def _float_map(r: _Reader, raw, where: str) -> dict[str, float]:
 def _read_task(r: _Reader, raw, system: SDLCS) -> Task:
     t = r.obj(raw, "task", _TASK)
     nx, nu, nc = system.nx, system.nu, system.nc
-    horizon = r.integer(t["horizon"], "task.horizon", positive=True)
+    horizon = r.integer(t["horizon"], "task.horizon", positive=True, maximum=MAX_HORIZON)
     constraints = []
     if not isinstance(t["constraints"], list):
         r.fail("task.constraints", f"expected a list, got {_kind(t['constraints'])}")
@@ -479,16 +546,26 @@ def _read_plan(r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task) -> P
     settings = p["settings"]
     if not isinstance(settings, dict):
         r.fail("plan.settings", f"expected an object, got {_kind(settings)}")
+    r.settings(settings, "plan.settings")
+    x = r.array(a["x"], "arrays.x", (N + 1, nx))
+    x0 = np.asarray(task.x0)
+    # x[0] = x0 is an equality constraint of the MIQP, met to the solver's feasibility
+    # tolerance (stored plans: up to 5e-8); more than 1e-6 means an edited or mismatched file
+    if not np.all(np.abs(x[0] - x0) <= 1e-6 * (1.0 + np.abs(x0))):
+        r.fail("arrays.x[0]", f"expected task.x0 = {x0.tolist()}, got {x[0].tolist()}")
+    Sigma_x = r.array(a["Sigma_x"], "arrays.Sigma_x", (N + 1, nx, nx))
+    for k, S in enumerate(Sigma_x):
+        r.psd(S, f"arrays.Sigma_x[{k}]")
     try:
         return Plan(
             system=system,
             task=task,
             method=r.string(p["method"], "plan.method", METHODS),
             u=r.array(a["u"], "arrays.u", (N, nu)),
-            x=r.array(a["x"], "arrays.x", (N + 1, nx)),
+            x=x,
             lam=r.array(a["lam"], "arrays.lam", (N, nc)),
             z=r.array(a["z"], "arrays.z", (N, nc), dtype=bool),
-            Sigma_x=r.array(a["Sigma_x"], "arrays.Sigma_x", (N + 1, nx, nx)),
+            Sigma_x=Sigma_x,
             psi=r.array(a["psi"], "arrays.psi", (N, nc)),
             objective=r.number(p["objective"], "plan.objective"),
             status=r.string(p["status"], "plan.status"),

@@ -20,6 +20,9 @@ from ._types import Array, Bool, Float
 
 _WHEN = ("running", "terminal", "all")
 SIGMA_Y_MODES = ("paper", "parametric", "full")
+# the planner and the verifier hold O(N) arrays and an O(N)-variable MIQP: a larger horizon is
+# a typo or a corrupted file, not a task
+MAX_HORIZON = 100_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,14 +136,19 @@ class Task(eqx.Module):
     ):
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"Task.horizon: expected a positive integer, got {horizon!r}")
+        if horizon > MAX_HORIZON:
+            raise ValueError(f"Task.horizon: expected at most {MAX_HORIZON} steps, got {horizon}")
+        # Q is the one required nx-by-nx argument: it fixes nx, and x0 and Sigma0 must match
+        Q = np.asarray(Q, dtype=np.float64)
+        if Q.ndim != 2 or Q.shape[0] != Q.shape[1]:
+            raise ValueError(f"Task.Q: expected a square matrix, got shape {Q.shape}")
+        nx = Q.shape[0]
+        _check_covariance("Task", "Q", Q, nx)
         x0 = np.asarray(x0, dtype=np.float64)
-        if x0.ndim != 1:
-            raise ValueError(f"Task.x0: expected a vector, got shape {x0.shape}")
-        nx = x0.shape[0]
+        if x0.shape != (nx,):
+            raise ValueError(_shape_error("Task", "x0", (nx,), x0.shape))
         Sigma0 = np.zeros((nx, nx)) if Sigma0 is None else np.asarray(Sigma0, dtype=np.float64)
         _check_covariance("Task", "Sigma0", Sigma0, nx)
-        Q = np.asarray(Q, dtype=np.float64)
-        _check_covariance("Task", "Q", Q, nx)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
         nu = R.shape[0]
         _check_covariance("Task", "R", R, nu)

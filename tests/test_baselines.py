@@ -1,6 +1,6 @@
 """ERM and CCC plans: each satisfies its own constraints (checked here in numpy, from the plan's
-arrays and the nominal matrices), reduces to the nominal problem without uncertainty, and
-reports its settings and failures honestly."""
+arrays and the nominal matrices), reduces to the nominal problem without uncertainty (and the
+nominal plan satisfies theirs), and reports its settings and failures honestly."""
 
 import sys
 
@@ -10,6 +10,7 @@ from scipy.stats import norm
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
+from sdlcs_jax._compare import LCP_VARIANT_TASK
 from sdlcs_jax.baselines import (
     COMP_TOL,
     benchmark_plans,
@@ -20,6 +21,7 @@ from sdlcs_jax.baselines import (
     replay_check,
     residuals,
 )
+from sdlcs_jax.plan import plan_nominal
 
 pytest.importorskip("casadi")
 
@@ -32,6 +34,12 @@ NAMES = ("cartpole_softwalls", "sliding_box", "dual_manipulators")
 # complementarity (CCC, or the noise-free problem without the 1e-4 relaxation) it cannot reach
 # the terminal set in fewer than about 15 steps, and it solves in milliseconds anyway.
 HORIZON = {"cartpole_softwalls": 20, "sliding_box": 8, "dual_manipulators": 8}
+# The homotopy driven to t = 0: exact complementarity at the end (IPOPT solves it at these
+# horizons; docs/baselines.md notes restoration failures for the dual manipulators at N = 20).
+EXACT = (1e-1, 1e-2, 1e-3, 1e-4, 1e-6, 0.0)
+# An MIQP plan (SCIP, polished by Clarabel) is feasible to about 1e-8; an exact-complementarity
+# NLP plan's min(lambda, y) to about 1e-7 (dual manipulators).
+NOMINAL_TOL = 1e-6
 
 
 def problem(name):
@@ -51,6 +59,41 @@ def hand_std(system, x, u, lam):
 
         var += (std * (y_of(up) - y_of(dn)) / (2 * step)) ** 2
     return np.sqrt(var + np.diag(np.asarray(system.V)))
+
+
+def zero_uncertainty_problem(name):
+    """`(system.deterministic(), task)`; the cartpole with the contact="lcp" variant's 6 N input
+    bound, without which the exact-contact nominal MIQP is infeasible (it may not use the
+    epsilon band as extra force; docs/results.md)."""
+    system, task = systems.get(name, horizon=HORIZON[name], **LCP_VARIANT_TASK.get(name, {}))
+    return system.deterministic(), task
+
+
+def nominal_problem_violation(system, task, u, x, lam):
+    """Largest violation of each constraint of the noise-free problem, from the nominal
+    matrices: x0, the exact LCP dynamics (lambda >= 0, y >= 0, complementarity as
+    |min(lambda, y)|), the input bounds, lambda <= lambda_u and the terminal set."""
+    m = system.nominal.as_dict()
+    u, x, lam = (np.asarray(a) for a in (u, x, lam))
+    y = x[:-1] @ m["D"].T + u @ m["E"].T + lam @ m["F"].T + m["h"]
+    G, b, _, _ = task.constraint_arrays()
+    term = task.terminal_mask()
+
+    def pos(a):
+        return float(np.max(np.clip(a, 0.0, None), initial=0.0))
+
+    return {
+        "x0": float(np.max(np.abs(x[0] - np.asarray(task.x0)))),
+        "dynamics": float(
+            np.max(np.abs(x[1:] - (x[:-1] @ m["A"].T + u @ m["B"].T + lam @ m["C"].T + m["g"])))
+        ),
+        "lam_nonneg": pos(-lam),
+        "y_nonneg": pos(-y),
+        "complementarity": float(np.max(np.abs(np.minimum(lam, y)))),
+        "lam_u": pos(lam - np.asarray(task.lambda_u)),
+        "inputs": pos(np.concatenate([np.asarray(task.u_min) - u, u - np.asarray(task.u_max)])),
+        "terminal": pos(G[term] @ x[-1] - b[term]),
+    }
 
 
 def check_own_constraints(plan, *, ccc_delta_z=None):
@@ -131,10 +174,9 @@ def test_ccc_rejects_delta_z_outside_its_nonempty_range(delta_z):
 
 
 @pytest.mark.parametrize("planner", [plan_erm, plan_ccc])
-@pytest.mark.parametrize("name", ["cartpole_softwalls", "sliding_box"])
+@pytest.mark.parametrize("name", NAMES)
 def test_without_uncertainty_both_reduce_to_the_nominal_problem(planner, name):
-    system, task = problem(name)
-    det = system.deterministic()
+    det, task = zero_uncertainty_problem(name)
     plan = planner(det, task)
     assert plan.status in CONVERGED
     assert plan.settings["uncertain_channels"] == ()
@@ -146,6 +188,67 @@ def test_without_uncertainty_both_reduce_to_the_nominal_problem(planner, name):
     # the nominal problem does not depend on beta (no ERM term), nor on the method
     again = plan_ccc(det, task, beta=1e5) if planner is plan_erm else plan_erm(det, task, beta=1e5)
     assert again.objective == pytest.approx(plan.objective, rel=1e-6)
+    # Driven to t = 0 the solution is a plan of the nominal problem: exact LCP dynamics with
+    # complementarity to tolerance, x0, input bounds, terminal set ...
+    ccc_kw = {"ccc_relaxation": EXACT} if planner is plan_ccc else {}
+    exact = planner(det, task, relaxation=EXACT, **ccc_kw)
+    assert exact.status in CONVERGED, exact.settings["stages"]
+    violation = nominal_problem_violation(det, task, exact.u, exact.x, exact.lam)
+    assert all(v <= NOMINAL_TOL for v in violation.values()), violation
+    # ... and what the exact LCP simulator does with its inputs (states only: the sliding
+    # box's friction LCP has many lambda while it sticks, one velocity)
+    traj = sj.simulate(det, task.x0, exact.u)
+    assert traj.ok
+    np.testing.assert_allclose(np.asarray(traj.x), np.asarray(exact.x), atol=NOMINAL_TOL)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_nominal_plan_is_feasible_for_the_zero_uncertainty_nlp(name):
+    # The exact-contact nominal MIQP (y-bar = 0 in contact, y-bar >= epsilon out of it) is a
+    # subset of the NLP's set. The paper's contact form is not: it allows lambda > 0 with
+    # y-bar up to epsilon, i.e. lambda y up to 1e-2 here, above the NLP's 1e-4.
+    det, task = zero_uncertainty_problem(name)
+    nominal = plan_nominal(det, task, contact="lcp", time_limit=60)
+    assert nominal.method == "nominal" and nominal.status == "optimal"
+    violation = nominal_problem_violation(det, task, nominal.u, nominal.x, nominal.lam)
+    assert all(v <= NOMINAL_TOL for v in violation.values()), violation
+    # the NLP's own residuals, on the nominal plan's arrays read as an ERM plan of det
+    as_nlp = sj.Plan(
+        system=det,
+        task=task,
+        method="erm",
+        u=nominal.u,
+        x=nominal.x,
+        lam=nominal.lam,
+        z=nominal.z,
+        Sigma_x=nominal.Sigma_x,
+        psi=np.zeros_like(np.asarray(nominal.psi)),
+        objective=nominal.objective,
+        status=nominal.status,
+        gap=0.0,
+        solve_time=0.0,
+        solver="none",
+        settings={"state_constraints": "terminal", "comp_tol": COMP_TOL},
+    )
+    res = residuals(as_nlp)
+    assert all(v <= NOMINAL_TOL for v in res.values()), res
+    # the ERM term is zero without uncertainty: the NLP's cost at this point is the nominal's
+    Q, R = np.asarray(task.Q), np.asarray(task.R)
+    x, u = np.asarray(nominal.x), np.asarray(nominal.u)
+    J = np.einsum("ki,ij,kj->", x[:-1], Q, x[:-1]) + np.einsum("ki,ij,kj->", u, R, u)
+    assert nominal.objective == pytest.approx(J, rel=1e-6, abs=1e-9)
+
+
+@pytest.mark.parametrize("planner", [plan_erm, plan_ccc])
+@pytest.mark.parametrize("name", NAMES)
+def test_warm_start_from_the_nominal_plan(planner, name):
+    system, task = problem(name)
+    plan = planner(system, task, warm_start="nominal", nominal_options={"time_limit": 60})
+    assert plan.status in CONVERGED, plan.settings["stages"]
+    assert plan.settings["warm_start"] in ("nominal_miqp:optimal", "nominal_miqp:time_limit")
+    assert plan.settings["warm_start_solve_time"] > 0
+    check_own_constraints(plan, ccc_delta_z=0.5 if planner is plan_ccc else None)
+    assert all(v <= TOL for v in residuals(plan).values())
 
 
 def test_nominal_plan_with_exact_complementarity_is_an_lcs_trajectory():

@@ -3,7 +3,10 @@ judged by one verifier, one sample count, one seed."""
 
 from __future__ import annotations
 
+import os
+import shutil
 import time
+import uuid
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -33,34 +36,46 @@ PAPER_RESULTS = {
 }
 ERM_BETAS = (1e3, 1e4, 1e5)
 CCC_DELTA_Z = 0.5
+#: Every method of the comparison, in the order of its rows.
+METHODS = ("miqpcc", "nominal", "erm", "ccc")
 #: Task settings of the contact="lcp" variant that differ from the benchmark's defaults: the
 #: cartpole needs more input authority when it cannot use the epsilon band as extra force
 #: (measured: infeasible at 4 N, feasible from about 6 N).
 LCP_VARIANT_TASK = {"cartpole_softwalls": {"u_bound": 6.0}}
+_SETTING = {"miqpcc": "Delta", "nominal": None, "erm": "beta", "ccc": "Delta_z"}
 
 
-def plan_filename(system: str, method: str, value: float, contact: str = "paper") -> str:
+def plan_filename(
+    system: str, method: str, value: float | None = None, contact: str = "paper"
+) -> str:
     """`<system>_<method>[_lcp]_<d|b|z><value>.json`: d = Delta, b = beta, z = Delta_z.
 
-    `_lcp` marks MIQPCC plans made with `contact="lcp"` (y-bar = 0 in contact).
+    `_lcp` marks plans made with `contact="lcp"` (y-bar = 0 in contact). The nominal plan
+    has no setting (it is noise-free, so Delta does not change it): `<system>_nominal[_lcp].json`,
+    and `value` is ignored.
     """
-    tag = {"miqpcc": "d", "nominal": "d", "erm": "b", "ccc": "z"}[method]
     variant = "_lcp" if contact == "lcp" else ""
+    if method == "nominal":
+        return f"{system}_nominal{variant}.json"
+    tag = {"miqpcc": "d", "erm": "b", "ccc": "z"}[method]
     return f"{system}_{method}{variant}_{tag}{value:g}.json"
 
 
 def paper_settings(
     system: str,
-    methods: Iterable[str] = ("miqpcc", "erm", "ccc"),
+    methods: Iterable[str] = METHODS,
     contacts: Iterable[str] = ("paper", "lcp"),
 ):
-    """`(method, value, contact)` of the paper's table for `system` (MIQPCC in each contact
-    form of `contacts`)."""
+    """`(method, value, contact)` of the paper's table for `system`: MIQPCC and the nominal
+    plan in each contact form of `contacts` (the nominal plan's value is None)."""
     out = []
+    contacts = tuple(contacts)
     for method in methods:
         if method == "miqpcc":
             deltas = systems.benchmark(system).paper_deltas
             out += [("miqpcc", d, c) for c in contacts for d in deltas]
+        elif method == "nominal":
+            out += [("nominal", None, c) for c in contacts]
         elif method == "erm":
             out += [("erm", b, "paper") for b in ERM_BETAS]
         elif method == "ccc":
@@ -71,13 +86,22 @@ def paper_settings(
 
 
 def make_paper_plan(
-    system_name: str, method: str, value: float, *, time_limit=None, contact: str = "paper"
+    system_name: str,
+    method: str,
+    value: float | None,
+    *,
+    time_limit=None,
+    contact: str = "paper",
 ) -> Plan:
-    """Plan one entry of the paper's table (baselines at the paper's largest Delta's task)."""
+    """Plan one entry of the paper's table (the nominal plan and the baselines at the task of
+    the paper's largest Delta; the nominal plan does not depend on Delta)."""
+    options = LCP_VARIANT_TASK.get(system_name, {}) if contact == "lcp" else {}
     if method == "miqpcc":
-        options = LCP_VARIANT_TASK.get(system_name, {}) if contact == "lcp" else {}
         system, task = systems.get(system_name, value, **options)
         return make_plan(system, task, "miqpcc", time_limit=time_limit, contact=contact)
+    if method == "nominal":
+        system, task = systems.get(system_name, **options)
+        return make_plan(system, task, "nominal", time_limit=time_limit, contact=contact)
     system, task = systems.get(system_name)
     if method == "erm":
         return make_plan(system, task, "erm", beta=value)
@@ -87,7 +111,7 @@ def make_paper_plan(
 def write_paper_plans(
     out_dir: str | Path,
     system_names: Iterable[str] | None = None,
-    methods: Iterable[str] = ("miqpcc", "erm", "ccc"),
+    methods: Iterable[str] = METHODS,
     *,
     contacts: Iterable[str] = ("paper", "lcp"),
     time_limit: float | None = 60.0,
@@ -95,13 +119,15 @@ def write_paper_plans(
 ) -> list[Path]:
     """Plan every benchmark at the paper's settings and write the plan files to `out_dir`.
 
-    MIQPCC plans are made in each contact form of `contacts` ("paper": the paper's epsilon
-    band; "lcp": y-bar = 0 in contact) and chained (`sdlcs_jax.plan.paper_plans`): the
-    smallest Delta is solved first and warm-starts the next, reaching the same optima faster.
+    MIQPCC and nominal plans are made in each contact form of `contacts` ("paper": the
+    paper's epsilon band; "lcp": y-bar = 0 in contact). MIQPCC plans are chained
+    (`sdlcs_jax.plan.paper_plans`): the smallest Delta is solved first and warm-starts the
+    next, reaching the same optima faster. The nominal plan is one per contact form (it is
+    noise-free: Delta does not change it).
     """
     from .plan import paper_plans
 
-    methods = tuple(methods)
+    methods, contacts = tuple(methods), tuple(contacts)
     written = []
 
     def store(name, method, value, plan, seconds, contact="paper"):
@@ -121,11 +147,33 @@ def write_paper_plans(
             log(f"{name} miqpcc contact={contact}: {time.perf_counter() - t:.1f} s for the chain")
             for _, delta, plan in chain:
                 store(name, "miqpcc", delta, plan, plan.solve_time, contact)
-        for method, value, _ in paper_settings(name, [m for m in methods if m != "miqpcc"]):
+        others = [m for m in methods if m != "miqpcc"]
+        for method, value, contact in paper_settings(name, others, contacts):
             t = time.perf_counter()
-            plan = make_paper_plan(name, method, value, time_limit=time_limit)
-            store(name, method, value, plan, time.perf_counter() - t)
+            plan = make_paper_plan(name, method, value, time_limit=time_limit, contact=contact)
+            store(name, method, value, plan, time.perf_counter() - t, contact)
     return written
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    """Write `text` to `path` atomically (a new file in the same folder, then a rename).
+
+    The temporary file is created with `open(..., "x")`, so it gets the mode `open(path, "w")`
+    would give a new file (0o666 less the umask); an existing file's mode is kept.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
+    try:
+        with open(tmp, "x", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        if path.exists():
+            shutil.copymode(path, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _fmt(p: float) -> str:
@@ -144,9 +192,12 @@ def compare(
 ) -> tuple[str, dict]:
     """Plan (or load) every method, verify each, and return (Markdown, JSON-able dict).
 
-    Stored plans in `plans_dir` named by `plan_filename` are reused; missing ones are planned.
-    Every plan is verified twice with the same draws: on all constraints and on the terminal
-    set alone (the paper judges its baselines by the terminal set).
+    The methods are those of `METHODS`: MIQPCC at the paper's Delta values and the nominal
+    (noise-free) plan, each in both contact forms, ERM at the paper's betas and CCC at
+    Delta_z = 0.5. Stored plans in `plans_dir` named by `plan_filename` are reused; missing
+    ones are planned. Every plan is verified twice with the same draws: on all constraints and
+    on the terminal set alone (the paper judges its baselines by the terminal set). Rows of
+    the nominal plan have `setting` and `value` None.
     """
     rows = []
     paper = PAPER_RESULTS[system_name]
@@ -164,7 +215,7 @@ def compare(
         rows.append(
             {
                 "method": method if contact == "paper" else f"{method} (contact=lcp)",
-                "setting": {"miqpcc": "Delta", "erm": "beta", "ccc": "Delta_z"}[method],
+                "setting": _SETTING[method],
                 "value": value,
                 "plan_status": plan.status,
                 "objective": plan.objective,
@@ -173,7 +224,7 @@ def compare(
                 "lcp_failures": full.lcp_failures,
                 "mode_agreement": full.mode_agreement,
                 "replay_max_dev": full.replay_max_dev,
-                "paper": paper[method].get(value) if contact == "paper" else None,
+                "paper": paper.get(method, {}).get(value) if contact == "paper" else None,
             }
         )
     data = {"system": system_name, "samples": samples, "seed": seed, "rows": rows}
@@ -181,7 +232,7 @@ def compare(
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        (out / f"{system_name}.md").write_text(md + "\n")
+        _write_text_atomic(out / f"{system_name}.md", md + "\n")
         write_json_atomic(out / f"{system_name}.json", data)
     return md, data
 
@@ -197,14 +248,16 @@ def _markdown(data: dict) -> str:
     for r in data["rows"]:
         a, t = r["all"], r["terminal"]
         paper = "-" if r["paper"] is None else f"{r['paper']:.3f}"
+        setting = "-" if r["setting"] is None else f"{r['setting']} = {r['value']:g}"
         lines.append(
-            f"| {r['method']} | {r['setting']} = {r['value']:g} | {r['plan_status']} | "
+            f"| {r['method']} | {setting} | {r['plan_status']} | "
             f"{_fmt(a['p'])} [{_fmt(a['ci'][0])}, {_fmt(a['ci'][1])}] | "
             f"{_fmt(t['p'])} [{_fmt(t['ci'][0])}, {_fmt(t['ci'][1])}] | {paper} |"
         )
     lines.append("")
     lines.append(
         "The paper judges MIQPCC plans on all constraints and ERM/CCC on the terminal set; "
-        "both are shown for every plan."
+        "both are shown for every plan. The nominal plan (noise-free, no setting) is not in "
+        "the paper's tables."
     )
     return "\n".join(lines)

@@ -44,7 +44,9 @@ stage warm-started from the previous one. CCC's own constraint $\lambda(\bar y -
 follows a schedule ending at $t_c = 0$ (strict, as the method states it); IPOPT's own bound
 relaxation (`bound_relax_factor`, 1e-8 by default) is switched off so that "strict" means
 strict. The status is the final stage's. The first stage starts from the noise-free problem's
-solution (this NLP on `system.deterministic()`), itself started from a zero-input rollout.
+solution (this NLP on `system.deterministic()`), itself started from a zero-input rollout;
+`warm_start="nominal"` starts it from the nominal MIQP plan instead (see `plan_erm` for why
+that is not the default).
 """
 
 from __future__ import annotations
@@ -182,13 +184,15 @@ def _rollout_guess(system: SDLCS, task: Task) -> tuple[np.ndarray, np.ndarray, n
 
 
 def _initial_guess(system: SDLCS, task: Task, warm_start, solve_nominal, nominal_options) -> tuple:
-    """`(u, x, lam, source)` from a Plan, a named strategy, or the default (see `plan_erm`)."""
+    """`(u, x, lam, source, seconds)` from a Plan, a named strategy, or the default (see
+    `plan_erm`); `seconds` is the solver time spent on the warm start itself."""
     N = task.horizon
     if warm_start is None:
         warm_start = "deterministic"
+    seconds, source = 0.0, None
     if isinstance(warm_start, str):
         if warm_start == "rollout":
-            return (*_rollout_guess(system, task), "rollout")
+            return (*_rollout_guess(system, task), "rollout", 0.0)
         if warm_start == "deterministic":
             plan = solve_nominal()
             return (
@@ -196,6 +200,7 @@ def _initial_guess(system: SDLCS, task: Task, warm_start, solve_nominal, nominal
                 np.asarray(plan.x),
                 np.asarray(plan.lam),
                 f"deterministic_nlp:{plan.status}",
+                plan.solve_time,
             )
         if warm_start != "nominal":
             raise ValueError(
@@ -209,6 +214,7 @@ def _initial_guess(system: SDLCS, task: Task, warm_start, solve_nominal, nominal
                 "warm_start='nominal' needs sdlcs_jax.plan.plan_nominal, which is not available"
             ) from err
         warm_start = plan_nominal(system, task, **(nominal_options or {}))
+        seconds, source = warm_start.solve_time, f"nominal_miqp:{warm_start.status}"
     if isinstance(warm_start, Plan):
         if warm_start.task.horizon != N or warm_start.u.shape != (N, system.nu):
             raise ValueError(
@@ -219,7 +225,8 @@ def _initial_guess(system: SDLCS, task: Task, warm_start, solve_nominal, nominal
             np.asarray(warm_start.u),
             np.asarray(warm_start.x),
             np.asarray(warm_start.lam),
-            f"plan:{warm_start.method}",
+            source or f"plan:{warm_start.method}",
+            seconds,
         )
     raise TypeError(
         f"warm_start: expected a Plan, a strategy name or None, got {type(warm_start).__name__}"
@@ -375,12 +382,10 @@ def _solve(
     if not nlp.relaxed:  # nothing depends on t: one stage is the whole problem
         relaxation, schedule = relaxation[-1:], schedule[-1:]
 
-    nominal_time = []
-
     def solve_nominal() -> Plan:
         # The noise-free contact-implicit problem: no uncertain channels, so the relaxed
         # complementarity on every channel and no ERM term; from the zero-input rollout.
-        plan = _solve(
+        return _solve(
             system.deterministic(),
             task,
             method="erm",
@@ -394,11 +399,9 @@ def _solve(
             tol=tol,
             ipopt_options=ipopt_options,
         )
-        nominal_time.append(plan.solve_time)
-        return plan
 
     N, nx, nu, nc = task.horizon, system.nx, system.nu, system.nc
-    u0, x_guess, lam_guess, source = _initial_guess(
+    u0, x_guess, lam_guess, source, warm_time = _initial_guess(
         system, task, warm_start, solve_nominal, nominal_options
     )
     guess = np.clip(
@@ -443,7 +446,7 @@ def _solve(
         "uncertain_channels": tuple(int(i) for i in np.flatnonzero(unc)),
         "sigma_floor": SIGMA_FLOOR,
         "warm_start": source,
-        "warm_start_solve_time": float(sum(nominal_time)),
+        "warm_start_solve_time": float(warm_time),
         "stages": tuple(stages),
         "erm_cost": erm_value,
         "quadratic_cost": quadratic,
@@ -500,7 +503,21 @@ def plan_erm(
             `system.deterministic()` (the noise-free contact-implicit problem, relaxed
             complementarity on every channel), itself started from "rollout"; "rollout": zero
             input rolled out with the exact LCP; "nominal": the MIQP plan of
-            `sdlcs_jax.plan.plan_nominal` (called with `nominal_options`); or any `Plan`.
+            `sdlcs_jax.plan.plan_nominal` (called with `nominal_options`; give it a
+            `time_limit`, the sliding box's does not finish in 60 s); or any `Plan`.
+            `settings["warm_start"]` records the source ("deterministic_nlp:<status>",
+            "nominal_miqp:<status>", "rollout", "plan:<method>") and
+            `settings["warm_start_solve_time"]` its solver time.
+            Why the deterministic NLP and not the nominal MIQP plan by default: both are the
+            noise-free contact-implicit plan (the issue's "nominal plan"), one as the NLP's own
+            relaxation, one as the MIQP. Measured on the 12 stored N = 20 cases (warm start:
+            the stored `<system>_nominal.json`), the MIQP start reaches the same local optimum
+            on the cartpole (4 of 4) and the dual manipulators at beta = 1e3, 1e4 and
+            Delta_z = 0.5, lower costs on the sliding box (0.271-0.278 instead of
+            0.280-0.289, the same terminal violation 0.50), but at beta = 1e5 on the dual
+            manipulators a local optimum of 3.2 times the cost (5.57 instead of 1.75). It is
+            not uniformly better, and it costs an MIQP solve (1-60 s, against 0.01-0.1 s), so
+            the default stays the deterministic NLP (docs/baselines.md).
         relaxation: the homotopy schedule of $t$; the last value is the final relaxation.
         state_constraints: "terminal" (the terminal rows only, the default) or "all" (every
             row of `task.constraints` on the mean, no back-off).

@@ -42,9 +42,9 @@ def paper_plans(
         with `chain` a benchmark's plans are all computed before its first is yielded).
 
     Example:
-        >>> from sdlcs_jax._plan_io import save_plan
+        >>> from sdlcs_jax import save_plan
         >>> for name, delta, plan in paper_plans():
-        ...     save_plan(plan, f"verify/plans/{name}_miqpcc_{delta:g}.json")
+        ...     save_plan(plan, f"verify/plans/{name}_miqpcc_d{delta:g}.json")
     """
     task_options = {k: options.pop(k) for k in _TASK_KEYS if k in options}
     for name in names or systems.names():

@@ -1,0 +1,198 @@
+"""The paper's comparison (`sdlcs_jax.compare`) and the stored plans it reads: every method's
+row, intervals against an independent Clopper-Pearson, a loadable and reproducible JSON, an
+atomic Markdown write; and the stored N = 20 plans of verify/plans against their own
+constraints, re-derived here in numpy."""
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from sdlcs_jax import compare, systems
+from sdlcs_jax._compare import (
+    PAPER_RESULTS,
+    _write_text_atomic,
+    paper_settings,
+    plan_filename,
+)
+from sdlcs_jax._plan_io import load_plan
+from sdlcs_jax.baselines import residuals
+
+PLANS = Path(__file__).resolve().parents[1] / "verify" / "plans"
+SYSTEM = "cartpole_softwalls"  # the fastest to verify
+SAMPLES = 300
+# The cartpole's rows, written out by hand: (method label, setting cell).
+CARTPOLE_ROWS = (
+    [("miqpcc", f"Delta = {d:g}") for d in (0.5, 0.2, 0.1, 0.02)]
+    + [("miqpcc (contact=lcp)", f"Delta = {d:g}") for d in (0.5, 0.2, 0.1, 0.02)]
+    + [("nominal", "-"), ("nominal (contact=lcp)", "-")]
+    + [("erm", f"beta = {b:g}") for b in (1e3, 1e4, 1e5)]
+    + [("ccc", "Delta_z = 0.5")]
+)
+ROW_KEYS = {
+    "method",
+    "setting",
+    "value",
+    "plan_status",
+    "objective",
+    "all",
+    "terminal",
+    "lcp_failures",
+    "mode_agreement",
+    "replay_max_dev",
+    "paper",
+}
+
+
+@pytest.fixture(scope="module")
+def compared(tmp_path_factory):
+    out = tmp_path_factory.mktemp("compare")
+    md, data = compare(SYSTEM, samples=SAMPLES, seed=3, plans_dir=PLANS, out_dir=out)
+    return out, md, data
+
+
+def test_every_method_has_a_row_in_markdown_and_json(compared):
+    out, md, data = compared
+    table = [line for line in md.splitlines() if line.startswith("| ") and "---" not in line]
+    cells = [[c.strip() for c in line.strip("|").split("|")] for line in table[1:]]
+    assert [(c[0], c[1]) for c in cells] == CARTPOLE_ROWS
+    assert [(r["method"], r["setting"]) for r in data["rows"]][8:10] == [
+        ("nominal", None),
+        ("nominal (contact=lcp)", None),
+    ]
+    assert (out / f"{SYSTEM}.md").read_text() == md + "\n"
+    assert sorted(p.name for p in out.iterdir()) == [f"{SYSTEM}.json", f"{SYSTEM}.md"]
+
+
+def test_rows_use_the_stored_plans_and_the_papers_numbers(compared):
+    _, _, data = compared
+    settings = paper_settings(SYSTEM)
+    assert len(settings) == len(data["rows"]) == len(CARTPOLE_ROWS)
+    for (method, value, contact), row in zip(settings, data["rows"], strict=True):
+        stored = load_plan(PLANS / plan_filename(SYSTEM, method, value, contact))
+        assert stored.method == method
+        assert row["objective"] == stored.objective and row["plan_status"] == stored.status
+        expected = PAPER_RESULTS[SYSTEM][method][value] if method != "nominal" else None
+        assert row["paper"] == (expected if contact == "paper" else None)
+
+
+def test_intervals_are_clopper_pearson_and_contain_the_estimates(compared):
+    _, _, data = compared
+    n = data["samples"]
+    assert n == SAMPLES and data["seed"] == 3
+    for row in data["rows"]:
+        for key in ("all", "terminal"):
+            p, (lo, hi) = row[key]["p"], row[key]["ci"]
+            k = round(p * n)
+            assert p == k / n
+            assert lo <= p <= hi
+            ref_lo = 0.0 if k == 0 else stats.beta.ppf(0.025, k, n - k + 1)
+            ref_hi = 1.0 if k == n else stats.beta.ppf(0.975, k + 1, n - k)
+            assert (lo, hi) == pytest.approx((ref_lo, ref_hi), rel=1e-9, abs=1e-12)
+        # same draws: a terminal violation is a violation of all constraints
+        assert row["terminal"]["p"] <= row["all"]["p"]
+
+
+def test_json_is_loadable_with_the_expected_keys(compared):
+    out, _, data = compared
+    loaded = json.loads((out / f"{SYSTEM}.json").read_text())
+    assert set(loaded) == {"system", "samples", "seed", "rows"}
+    assert loaded["system"] == SYSTEM
+    for row in loaded["rows"]:
+        assert set(row) == ROW_KEYS
+        assert set(row["all"]) == set(row["terminal"]) == {"p", "ci"}
+    assert loaded == json.loads(json.dumps(data))
+
+
+def test_deterministic_for_a_fixed_seed(compared, tmp_path):
+    _, md, data = compared
+    md2, data2 = compare(SYSTEM, samples=SAMPLES, seed=3, plans_dir=PLANS, out_dir=tmp_path)
+    assert md2 == md and data2 == data
+    _, other = compare(SYSTEM, samples=SAMPLES, seed=4, plans_dir=PLANS)
+    # a row strictly inside (0, 1) is an estimate that moves with the draws
+    inner = [i for i, r in enumerate(data["rows"]) if 0 < r["all"]["p"] < 1]
+    assert inner and any(other["rows"][i]["all"] != data["rows"][i]["all"] for i in inner)
+
+
+def test_text_is_written_atomically(tmp_path, monkeypatch):
+    path = tmp_path / "table.md"
+    _write_text_atomic(path, "old\n")
+    path.chmod(0o640)
+    _write_text_atomic(path, "new\n")
+    assert path.read_text() == "new\n" and path.stat().st_mode & 0o777 == 0o640
+
+    def fail(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", fail)
+    with pytest.raises(OSError, match="disk full"):
+        _write_text_atomic(path, "lost\n")
+    assert path.read_text() == "new\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["table.md"]  # no temporary file left
+
+
+# --- the stored plans of verify/plans ------------------------------------------------------
+
+
+def test_every_comparison_entry_is_stored():
+    names = {p.name for p in PLANS.glob("*.json")}
+    for system in systems.names():
+        for method, value, contact in paper_settings(system):
+            assert plan_filename(system, method, value, contact) in names
+    assert plan_filename(SYSTEM, "nominal") == f"{SYSTEM}_nominal.json"
+    assert plan_filename(SYSTEM, "nominal", 0.3, "lcp") == f"{SYSTEM}_nominal_lcp.json"
+
+
+BASELINE_FILES = sorted(p.name for p in PLANS.glob("*_erm_b*.json")) + sorted(
+    p.name for p in PLANS.glob("*_ccc_z*.json")
+)
+NOMINAL_FILES = sorted(p.name for p in PLANS.glob("*_nominal*.json"))
+
+
+def test_the_stored_files_are_the_ones_expected():
+    assert len(BASELINE_FILES) == 12 and len(NOMINAL_FILES) == 6
+
+
+@pytest.mark.parametrize("name", BASELINE_FILES)
+def test_stored_baseline_plan_meets_its_nlp_within_the_claimed_tolerance(name):
+    plan = load_plan(PLANS / name)
+    assert plan.method in ("erm", "ccc") and plan.task.horizon == 20
+    assert plan.status in ("optimal", "acceptable")
+    tol = plan.settings["tol"]  # IPOPT's tolerance, as the planner ran it
+    assert all(v <= tol for v in residuals(plan).values()), residuals(plan)
+    # the two things residuals() takes on trust from the file: x0 and the final relaxation
+    np.testing.assert_array_equal(np.asarray(plan.x)[0], np.asarray(plan.task.x0))
+    assert plan.settings["comp_tol"] == plan.settings["relaxation"][-1]
+
+
+@pytest.mark.parametrize("name", NOMINAL_FILES)
+def test_stored_nominal_plan_satisfies_its_own_constraints(name, tol=1e-6):
+    """The MIQPCC with every uncertainty removed (psi = kappa = 0), re-derived here."""
+    plan = load_plan(PLANS / name)
+    system, task = plan.system, plan.task
+    assert plan.method == "nominal" and task.horizon == 20
+    contact = plan.settings["contact"]
+    assert contact == ("lcp" if name.endswith("_lcp.json") else "paper")
+    assert plan.status in ("optimal", "time_limit")
+    m = system.nominal.as_dict()
+    u, x, lam, z = (np.asarray(a) for a in (plan.u, plan.x, plan.lam, plan.z))
+    assert not np.any(np.asarray(plan.psi)) and not np.any(np.asarray(plan.Sigma_x))
+    np.testing.assert_allclose(x[0], np.asarray(task.x0), atol=tol)
+    dyn = x[:-1] @ m["A"].T + u @ m["B"].T + lam @ m["C"].T + m["g"]
+    np.testing.assert_allclose(x[1:], dyn, atol=tol)
+    assert np.all(u >= np.asarray(task.u_min) - tol) and np.all(u <= np.asarray(task.u_max) + tol)
+    assert np.all(lam >= -tol) and np.all(lam <= np.asarray(task.lambda_u) + tol)
+    y = x[:-1] @ m["D"].T + u @ m["E"].T + lam @ m["F"].T + m["h"]
+    eps = task.epsilon
+    band = eps if contact == "paper" else 0.0  # contact: 0 <= y <= eps, or y = 0 (lcp)
+    assert np.all(y[z] >= -tol) and np.all(y[z] <= band + tol)
+    assert np.all(lam[~z] <= tol) and np.all(y[~z] >= eps - tol)  # no contact
+    G, b, _, active = task.constraint_arrays()
+    for l, k in zip(*np.nonzero(active), strict=True):  # every row, no back-off
+        assert G[l] @ x[k] <= b[l] + tol
+    Q, R = np.asarray(task.Q), np.asarray(task.R)
+    J = np.einsum("ki,ij,kj->", x[:-1], Q, x[:-1]) + np.einsum("ki,ij,kj->", u, R, u)
+    assert plan.objective == pytest.approx(J, rel=1e-6, abs=1e-9)

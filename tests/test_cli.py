@@ -1,14 +1,20 @@
 """The `sdlcs` command line: through main(argv) and one real subprocess run."""
 
+import argparse
 import json
+import os
+import re
 import subprocess
 import sys
+from importlib.metadata import version
+from pathlib import Path
 
 import numpy as np
 import pytest
+from test_plan_io import MALFORMED_FILES
 
-from sdlcs_jax import systems
-from sdlcs_jax._cli import main
+from sdlcs_jax import load_plan, systems
+from sdlcs_jax._cli import _parser, main
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._plan_io import save_plan
 
@@ -28,21 +34,28 @@ def plan_dir(tmp_path):
     return d
 
 
+def _subcommands() -> list[str]:
+    (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return list(sub.choices)
+
+
 def test_help_lists_subcommands_and_examples(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["--help"])
-    assert exc.value.code == 0
+    assert main(["--help"]) == 0
     out = capsys.readouterr().out
-    for cmd in ("plan", "verify", "check", "compare", "systems"):
-        assert cmd in out
+    assert len(_subcommands()) == 6
+    for cmd in _subcommands():
+        assert re.search(rf"^  {cmd} ", out, re.M), cmd
     assert "sdlcs verify verify/plans" in out
 
 
-@pytest.mark.parametrize("cmd", ["plan", "verify", "check", "compare"])
+@pytest.mark.parametrize("cmd", _subcommands())
 def test_each_help_shows_an_example(capsys, cmd):
-    with pytest.raises(SystemExit):
-        main([cmd, "--help"])
-    assert "example:" in capsys.readouterr().out
+    assert main([cmd, "--help"]) == 0
+    out = capsys.readouterr().out
+    # an example of this very command, and it parses
+    example = re.search(rf"example:\n  (sdlcs {cmd}\b.*)", out)
+    assert example, out
+    _parser().parse_args(example.group(1).split()[1:])
 
 
 def test_no_command_prints_help(capsys):
@@ -102,14 +115,63 @@ def test_verify_malformed_file_exit_2_names_field_and_writes_nothing(plan_dir, t
     assert not out_json.exists()
 
 
+def _files(root: Path) -> set[Path]:
+    return {p for p in root.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize("text, message", MALFORMED_FILES)
+def test_verify_every_malformed_case_exit_2(plan_dir, tmp_path, capsys, text, message):
+    # the loader's table of malformed files (tests/test_plan_io.py), through the command line
+    bad = plan_dir / "c.json"
+    bad.write_text(text)
+    before = _files(tmp_path)
+    out_json = tmp_path / "r.json"
+    assert main(["verify", str(plan_dir), "--samples", "100", "--json", str(out_json)]) == 2
+    out, err = capsys.readouterr()
+    assert re.fullmatch(rf"sdlcs verify: error: {re.escape(str(bad))}: {message}.*\n", err), err
+    assert out == ""  # nothing verified, no table
+    assert _files(tmp_path) == before  # no report, no temporary file
+
+
+@pytest.mark.parametrize("text, message", MALFORMED_FILES[::4])
+def test_check_malformed_plan_exit_2(plan_dir, tmp_path, capsys, text, message):
+    bad = plan_dir / "c.json"
+    bad.write_text(text)
+    f = _write_checks(
+        tmp_path,
+        '[[check]]\nplan = "plans/a.json"\nexpect = "FAIL"\n\n'
+        '[[check]]\nplan = "plans/c.json"\nexpect = "PASS"\n',
+    )
+    assert main(["check", str(f), "--quiet"]) == 2
+    out, err = capsys.readouterr()
+    assert re.fullmatch(rf"sdlcs check: error: {re.escape(str(bad))}: {message}.*\n", err), err
+    assert out == ""  # a.json was not checked either: every plan is read first
+
+
 def test_verify_missing_path(capsys):
     assert main(["verify", "/nonexistent/plan.json"]) == 2
     assert "no such file" in capsys.readouterr().err
 
 
-def test_verify_bad_samples(plan_dir, capsys):
-    assert main(["verify", str(plan_dir), "--samples", "0"]) == 2
-    assert "--samples: expected a positive integer" in capsys.readouterr().err
+@pytest.mark.parametrize(
+    "option, value, message",
+    [
+        ("--samples", "0", "expected a positive integer, got 0"),
+        ("--samples", "1e5", "expected a positive integer, got '1e5'"),
+        ("--samples", str(10**13), f"expected a positive integer at most {10**12}, got {10**13}"),
+        ("--seed", "-1", "expected a non-negative integer, got -1"),
+        ("--seed", str(2**64), f"expected a non-negative integer at most {2**63 - 1}, got {2**64}"),
+        ("--confidence", "1", "expected a number in (0, 1), got 1"),
+        ("--confidence", "nan", "expected a number in (0, 1), got nan"),
+    ],
+)
+def test_verify_bad_option(plan_dir, capsys, option, value, message):
+    assert main(["verify", str(plan_dir), option, value]) == 2
+    out, err = capsys.readouterr()
+    assert err == (
+        f"sdlcs verify: error: argument {option}: {message} (see `sdlcs verify --help`)\n"
+    )
+    assert out == ""
 
 
 def _write_checks(tmp_path, body):
@@ -163,11 +225,113 @@ def test_plan_unknown_system(capsys, tmp_path):
     assert "unknown system 'pendulum'" in capsys.readouterr().err
 
 
-def test_plan_bad_delta(capsys, tmp_path):
+@pytest.mark.parametrize(
+    "extra, option, message",
+    [
+        (["--delta", "0.9"], "--delta", "expected a probability in (0, 0.5], got 0.9"),
+        (["--time-limit", "-1"], "--time-limit", "expected a positive number of seconds, got -1"),
+        (["--time-limit", "soon"], "--time-limit", "expected a positive number of seconds"),
+        (["--method", "ccc", "--delta-z", "0.3"], "--delta-z", "expected a number in [0.5, 1)"),
+        (["--mip-gap", "1"], "--mip-gap", "expected a relative gap in [0, 1), got 1"),
+        (["--horizon", "1000000"], "--horizon", "expected a positive integer at most 100000"),
+        (["--lambda-u", "1", "-2"], "--lambda-u", "expected a positive number, got -2"),
+    ],
+)
+def test_plan_bad_option_exit_2_one_line(capsys, tmp_path, extra, option, message):
     out = tmp_path / "p.json"
-    assert main(["plan", "sliding_box", "--delta", "0.9", "-o", str(out)]) == 2
-    assert "Task.delta: expected a probability in (0, 0.5]" in capsys.readouterr().err
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", *extra, "-o", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"sdlcs plan: error: argument {option}: {message}"), err
     assert not out.exists()
+
+
+def test_plan_value_error_from_planner_is_usage_error(monkeypatch, capsys, tmp_path):
+    # options the parser cannot judge alone still end as one line and exit status 2
+    import sdlcs_jax._planning
+
+    def refuse(*args, **kwargs):
+        raise ValueError("contact: expected paper or lcp, got 'x'")
+
+    monkeypatch.setattr(sdlcs_jax._planning, "make_plan", refuse)
+    out = tmp_path / "p.json"
+    assert main(["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(out)]) == 2
+    assert capsys.readouterr().err == "sdlcs plan: error: contact: expected paper or lcp, got 'x'\n"
+    assert not out.exists()
+
+
+def test_plan_cartpole_writes_a_loadable_plan(capsys, tmp_path):
+    out = tmp_path / "tmp.json"
+    assert main(["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(out)]) == 0
+    summary = capsys.readouterr().out
+    plan = load_plan(out)
+    assert plan.system.name == "cartpole_softwalls" and plan.method == "miqpcc"
+    assert plan.task.delta == 0.5 and plan.status == "optimal"
+    assert f"{out}: miqpcc cartpole_softwalls delta=0.5 status=optimal" in summary
+    # the stored plan is the one the benchmark defines, at the requested Delta
+    _, task = systems.get("cartpole_softwalls", delta=0.5)
+    assert plan.task.horizon == task.horizon and plan.task.constraints == task.constraints
+    np.testing.assert_array_equal(plan.task.x0, task.x0)
+
+
+def test_plan_quiet_prints_nothing(capsys, tmp_path):
+    out = tmp_path / "q.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--quiet", "-o", str(out)]
+    assert main(argv) == 0
+    assert capsys.readouterr() == ("", "")
+    assert load_plan(out).task.delta == 0.5
+
+
+def test_verify_quiet_suppresses_progress(plan_dir, capsys, monkeypatch):
+    # progress bars go to stderr when it is a terminal: pretend it is one
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    argv = ["verify", str(plan_dir / "a.json"), "--samples", "2000"]
+    assert main(argv) in (0, 1)
+    loud = capsys.readouterr()
+    assert "verify cartpole_softwalls [" in loud.err
+    assert main([*argv, "--quiet"]) in (0, 1)
+    quiet = capsys.readouterr()
+    assert quiet.err == ""
+
+    def table(out):  # all but the timing column
+        return [line.rsplit(None, 1)[0] for line in out.splitlines() if line.strip()]
+
+    assert table(quiet.out) == table(loud.out)  # the same results, no progress
+
+
+@pytest.mark.parametrize("quiet", [False, True])
+def test_paper_plans_quiet(monkeypatch, capsys, tmp_path, quiet):
+    import sdlcs_jax._compare
+
+    def fake_write(out_dir, system_names, methods, *, contacts, time_limit, log):
+        log(f"{out_dir}/x.json: status=optimal")
+        return []
+
+    monkeypatch.setattr(sdlcs_jax._compare, "write_paper_plans", fake_write)
+    argv = ["paper-plans", "--out", str(tmp_path), "--systems", "sliding_box"]
+    assert main(argv + ["--quiet"] * quiet) == 0
+    out = capsys.readouterr().out
+    assert out == ("" if quiet else f"{tmp_path}/x.json: status=optimal\n")
+
+
+def _sdlcs() -> Path:
+    """The console script installed next to this interpreter."""
+    script = Path(sys.executable).parent / "sdlcs"
+    assert script.is_file() and os.access(script, os.X_OK), script
+    return script
+
+
+def test_console_script():
+    proc = subprocess.run([str(_sdlcs()), "systems"], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    listed = re.findall(r"^(\w+)  \(paper Table", proc.stdout, re.M)
+    assert listed == list(systems.names())
+
+
+def test_version(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out == f"sdlcs {version('sdlcs_jax')}\n"
 
 
 def test_subprocess_verify(plan_dir):

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import textwrap
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 
 EXAMPLES = {
@@ -37,9 +39,68 @@ class UsageError(Exception):
     """Bad input: reported on stderr, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors on one line, like every other error of `sdlcs`."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+# --- option types: a bad value is a one-line usage error naming the option, exit status 2 ---
+
+MAX_SEED = 2**63 - 1  # jax.random.key takes a C long
+MAX_SAMPLES = 10**12
+
+
+def _number(what: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if math.isnan(value) or not ok(value):
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text}")
+        return value
+
+    return parse
+
+
+def _integer(what: str, lo: int, hi: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text}")
+        if value > hi:
+            raise argparse.ArgumentTypeError(f"expected {what} at most {hi}, got {text}")
+        return value
+
+    return parse
+
+
+_positive = _number("a positive number", lambda v: 0 < v < math.inf)
+_seconds = _number("a positive number of seconds", lambda v: 0 < v < math.inf)
+_nonneg = _number("a non-negative number", lambda v: 0 <= v < math.inf)
+_delta = _number("a probability in (0, 0.5]", lambda v: 0 < v <= 0.5)
+_unit = _number("a number in (0, 1)", lambda v: 0 < v < 1)
+_gap = _number("a relative gap in [0, 1)", lambda v: 0 <= v < 1)
+# CCC's bounds -sigma Phi^-1(Dz) <= y <= sigma Phi^-1(Dz) are empty below Dz = 0.5
+_delta_z = _number("a number in [0.5, 1)", lambda v: 0.5 <= v < 1)
+_samples = _integer("a positive integer", 1, MAX_SAMPLES)
+_seed = _integer("a non-negative integer", 0, MAX_SEED)
+
+
+def _horizon(text: str) -> int:
+    from ._task import MAX_HORIZON
+
+    return _integer("a positive integer", 1, MAX_HORIZON)(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="sdlcs",
         description=DESCRIPTION,
         epilog="examples:\n" + "\n".join(f"  {v}" for v in EXAMPLES.values()),
@@ -67,13 +128,18 @@ def _parser() -> argparse.ArgumentParser:
         2021), ccc (Drnach, Zhang and Zhao 2021).""",
     )
     pl.add_argument("system", help="benchmark name (see `sdlcs systems`)")
-    pl.add_argument("--delta", type=float, required=True, help="joint violation probability")
+    pl.add_argument("--delta", type=_delta, required=True, help="joint violation probability")
     pl.add_argument("--method", default="miqpcc", choices=("miqpcc", "nominal", "erm", "ccc"))
     pl.add_argument("--solver", default="SCIP", help="cvxpy MIQP solver (default SCIP)")
-    pl.add_argument("--time-limit", type=float, default=None, help="solver time limit [s]")
-    pl.add_argument("--mip-gap", type=float, default=1e-4, help="relative MIP gap (1e-4)")
-    pl.add_argument("--beta", type=float, default=1e3, help="ERM weight (erm, ccc)")
-    pl.add_argument("--delta-z", type=float, default=0.5, help="CCC risk (ccc; >= 0.5)")
+    pl.add_argument("--time-limit", type=_seconds, default=None, help="solver time limit [s]")
+    pl.add_argument("--mip-gap", type=_gap, default=1e-4, help="relative MIP gap (1e-4)")
+    pl.add_argument("--beta", type=_nonneg, default=1e3, help="ERM weight (erm, ccc)")
+    pl.add_argument(
+        "--delta-z",
+        type=_delta_z,
+        default=0.5,
+        help="CCC risk Delta_z (ccc; in [0.5, 1): below 0.5 no contact is possible)",
+    )
     pl.add_argument("--sigma-y", choices=("paper", "parametric", "full"), default=None)
     pl.add_argument(
         "--contact",
@@ -81,18 +147,18 @@ def _parser() -> argparse.ArgumentParser:
         default="paper",
         help="contact form: the paper's epsilon band, or y = 0 as the exact LCP",
     )
-    pl.add_argument("--u-bound", type=float, default=None, help="override the input bound")
+    pl.add_argument("--u-bound", type=_positive, default=None, help="override the input bound")
     pl.add_argument(
         "--lambda-u",
-        type=float,
+        type=_positive,
         nargs="+",
         default=None,
         metavar="L",
         help="lambda upper bound, one value or one per channel",
     )
-    pl.add_argument("--horizon", type=int, default=None, help="override the horizon N")
+    pl.add_argument("--horizon", type=_horizon, default=None, help="override the horizon N")
     pl.add_argument("-o", "--output", required=True, help="plan file to write")
-    pl.add_argument("--quiet", action="store_true")
+    pl.add_argument("--quiet", action="store_true", help="no solver output, no summary line")
 
     ve = add(
         "verify",
@@ -104,9 +170,9 @@ def _parser() -> argparse.ArgumentParser:
         FAIL if above, INCONCLUSIVE otherwise. Exit status 1 if any plan FAILS.""",
     )
     ve.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
-    ve.add_argument("--samples", type=int, default=100_000, help="rollouts per plan (1e5)")
-    ve.add_argument("--seed", type=int, default=0)
-    ve.add_argument("--confidence", type=float, default=0.95)
+    ve.add_argument("--samples", type=_samples, default=100_000, help="rollouts per plan (1e5)")
+    ve.add_argument("--seed", type=_seed, default=0)
+    ve.add_argument("--confidence", type=_unit, default=0.95)
     ve.add_argument(
         "--events",
         choices=("all", "terminal"),
@@ -138,25 +204,26 @@ def _parser() -> argparse.ArgumentParser:
         1 - confidence. Exit status 1 if any verdict differs from the expected one.""",
     )
     ch.add_argument("checks", help="path to checks.toml")
-    ch.add_argument("--quiet", action="store_true")
+    ch.add_argument("--quiet", action="store_true", help="no progress bars")
 
     co = add(
         "compare",
         "the paper's comparison table for one benchmark",
         """\
-        Plan every method at the paper's settings (MIQPCC at the paper's Delta values,
-        ERM at beta = 1e3, 1e4, 1e5, CCC at Delta_z = 0.5), or load them from --plans,
+        Plan every method at the paper's settings (MIQPCC at the paper's Delta values, the
+        nominal noise-free plan, ERM at beta = 1e3, 1e4, 1e5, CCC at Delta_z = 0.5), or
+        load them from --plans,
         verify each with the same sample count and seed, on all constraints and on the
         terminal set alone (as the paper judges its baselines), and write Markdown and
         JSON tables.""",
     )
     co.add_argument("system")
-    co.add_argument("--samples", type=int, default=100_000)
-    co.add_argument("--seed", type=int, default=0)
+    co.add_argument("--samples", type=_samples, default=100_000)
+    co.add_argument("--seed", type=_seed, default=0)
     co.add_argument("--plans", default=None, help="directory of stored plans to reuse")
-    co.add_argument("--time-limit", type=float, default=60.0, help="per MIQP solve [s]")
+    co.add_argument("--time-limit", type=_seconds, default=60.0, help="per MIQP solve [s]")
     co.add_argument("--out", default=".", help="directory for <system>.md and <system>.json")
-    co.add_argument("--quiet", action="store_true")
+    co.add_argument("--quiet", action="store_true", help="no progress bars")
 
     add("systems", "list the benchmark systems", "List the benchmarks and their chosen values.")
 
@@ -164,23 +231,30 @@ def _parser() -> argparse.ArgumentParser:
         "paper-plans",
         "plan every benchmark at the paper's settings",
         """\
-        Plan the three benchmarks at every Delta of the paper's tables (MIQPCC) and the
-        baselines (ERM at beta = 1e3, 1e4, 1e5; CCC at Delta_z = 0.5), writing one plan file
-        each, named <system>_<method>_<d|b|z><value>.json. This is how verify/plans is made.""",
+        Plan the three benchmarks at every Delta of the paper's tables (MIQPCC), the
+        nominal noise-free plan and the baselines (ERM at beta = 1e3, 1e4, 1e5; CCC at
+        Delta_z = 0.5), writing one plan file each, named
+        <system>_<method>[_lcp]_<d|b|z><value>.json (<system>_nominal[_lcp].json for the
+        nominal plan; _lcp: contact="lcp"). This is how verify/plans is made.""",
     )
     pp.add_argument("--out", default="verify/plans", help="directory (default verify/plans)")
     pp.add_argument("--systems", nargs="+", default=None, metavar="SYSTEM")
     pp.add_argument(
-        "--methods", nargs="+", default=["miqpcc", "erm", "ccc"], choices=("miqpcc", "erm", "ccc")
+        "--methods",
+        nargs="+",
+        default=["miqpcc", "nominal", "erm", "ccc"],
+        choices=("miqpcc", "nominal", "erm", "ccc"),
+        help="methods to plan (default all four)",
     )
     pp.add_argument(
         "--contacts",
         nargs="+",
         default=["paper", "lcp"],
         choices=("paper", "lcp"),
-        help="MIQPCC contact forms to plan (default both)",
+        help="MIQPCC and nominal contact forms to plan (default both)",
     )
-    pp.add_argument("--time-limit", type=float, default=60.0, help="per MIQP solve [s] (60)")
+    pp.add_argument("--time-limit", type=_seconds, default=60.0, help="per MIQP solve [s] (60)")
+    pp.add_argument("--quiet", action="store_true", help="no line per plan written")
     return p
 
 
@@ -190,7 +264,10 @@ def main(argv: list[str] | None = None) -> int:
 
     use_host_devices()  # one XLA device per core: verify shards its samples over them
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or a usage error argparse has reported (2)
+        return exc.code if isinstance(exc.code, int) else 2
     if args.version:
         from . import __version__
 
@@ -247,6 +324,13 @@ def _load_all(files: list[Path]):
         except PlanFileError as exc:
             raise UsageError(str(exc)) from None
     return plans
+
+
+def _write(write, *args) -> None:
+    try:
+        write(*args)
+    except OSError as exc:
+        raise UsageError(f"cannot write: {exc}") from None
 
 
 def _fmt_p(p: float) -> str:
@@ -307,7 +391,9 @@ def _cmd_plan(args) -> int:
         for line in getattr(exc, "diagnosis", ()):
             print(f"  - {line}", file=sys.stderr)
         return 1
-    save_plan(plan, args.output)
+    except ValueError as exc:  # a setting the option types above do not catch
+        raise UsageError(str(exc)) from None
+    _write(save_plan, plan, args.output)
     if not args.quiet:
         print(
             f"{args.output}: {plan.method} {args.system} delta={task.delta} "
@@ -371,10 +457,6 @@ def _cmd_verify(args) -> int:
     from ._plan_io import REPORT_FORMAT, write_json_atomic
     from ._verify import FAIL, verify
 
-    if args.samples < 1:
-        raise UsageError(f"--samples: expected a positive integer, got {args.samples}")
-    if not 0 < args.confidence < 1:
-        raise UsageError(f"--confidence: expected a number in (0, 1), got {args.confidence}")
     files = _collect_plans(args.paths)
     plans = _load_all(files)  # everything validated before any work or output
     rows, records = [], []
@@ -396,7 +478,8 @@ def _cmd_verify(args) -> int:
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
     if args.json_out:
-        write_json_atomic(
+        _write(
+            write_json_atomic,
             args.json_out,
             {
                 "format": REPORT_FORMAT,
@@ -438,10 +521,10 @@ def _read_checks(path: Path) -> list[dict]:
                 raise UsageError(f"{where}: missing key {key!r}")
         if c["expect"] not in ("PASS", "FAIL", "INCONCLUSIVE"):
             raise UsageError(f"{where}.expect: expected PASS, FAIL or INCONCLUSIVE")
-        for key in ("max_samples", "seed"):
-            value = c.get(key, 0)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
-                raise UsageError(f"{where}.{key}: expected a non-negative integer")
+        for key, lo, hi in (("max_samples", 1, MAX_SAMPLES), ("seed", 0, MAX_SEED)):
+            value = c.get(key, lo)
+            if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
+                raise UsageError(f"{where}.{key}: expected an integer in [{lo}, {hi}]")
         for key in ("delta", "confidence"):
             if key in c and not (isinstance(c[key], (int, float)) and 0 < c[key] < 1):
                 raise UsageError(f"{where}.{key}: expected a number in (0, 1)")
@@ -532,7 +615,12 @@ def _cmd_paper_plans(args) -> int:
         if name not in systems.names():
             raise UsageError(f"unknown system {name!r}; expected one of {systems.names()}")
     write_paper_plans(
-        args.out, args.systems, args.methods, contacts=args.contacts, time_limit=args.time_limit
+        args.out,
+        args.systems,
+        args.methods,
+        contacts=args.contacts,
+        time_limit=args.time_limit,
+        log=(lambda *_: None) if args.quiet else print,
     )
     return 0
 

@@ -1,5 +1,6 @@
 """LCP throughput: LCPs per second of each JAX solver on friction-like problems from the
-benchmark matrices, against the sequential pure-Python Lemke (`numpy_lemke`) in the same run.
+benchmark matrices, against a sequential baseline measured in the same run: `numpy_lemke`,
+Lemke's method in a Python loop over the problems, one at a time, its pivots on numpy arrays.
 
 n = 2 is the cartpole (F = diag(1/k)), n = 3 the sliding box, n = 5 the dual manipulators;
 q = D x + E u + h (+ V noise) at random states and inputs spread over contact and no contact,
@@ -61,6 +62,11 @@ from jax.sharding import Mesh, PartitionSpec  # noqa: E402
 
 from sdlcs_jax import lcp, systems  # noqa: E402
 
+#: what the baseline is, as written in the JSON
+BASELINE = (
+    "numpy_lemke: sequential Python loop, one problem at a time, Lemke pivots on numpy "
+    "arrays (per-lane F where sampled)"
+)
 #: benchmark system per n, and the spread of the states that makes q friction-like.
 SYSTEMS = {2: "cartpole_softwalls", 3: "sliding_box", 5: "dual_manipulators"}
 
@@ -159,7 +165,7 @@ def batch_solver(solver, F, n_devices: int):
 
 
 def baseline(F_shared, F_lane, q, count: int) -> tuple[float, float]:
-    """Sequential numpy_lemke: LCPs per second, and its success fraction."""
+    """`numpy_lemke` in a Python loop, one problem at a time: LCPs per second, success fraction."""
     count = min(count, q.shape[1])
     ok = 0
     start = time.perf_counter()
@@ -183,7 +189,7 @@ def main(args) -> dict:
         F_shared, F_lane, q = problems(name, args.batch, rng)
         rate, ok = baseline(F_shared, F_lane, q, args.baseline)
         report["baseline"][str(n)] = {
-            "solver": "numpy_lemke, sequential pure Python (per-lane F where sampled)",
+            "solver": BASELINE,
             "system": name,
             "lcp_per_s": rate,
             "success_fraction": ok,

@@ -6,15 +6,18 @@ solution is a solution (or carries a non-success result), and where the referenc
 solution Lemke and Enumeration never fail.
 """
 
+import contextlib
+import dataclasses
 import functools
 import itertools
+import re
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
 from sdlcs_jax import lcp, systems
@@ -263,7 +266,9 @@ def test_lemke_large_n():
 
 
 # ----------------------------------------------------------------------------------------
-# Hypothesis: small P-matrices (positive diagonal, dominant) with q that has exact zeros.
+# Hypothesis: small P-matrices (positive diagonal, dominant) with q that has exact zeros;
+# PSD matrices (rank-deficient too), friction LCPs shaped like the benchmarks', and positive
+# diagonals, with q on a coarse grid (exact ties and zeros).
 
 
 ALL = [lcp.Diagonal(), lcp.Enumeration(count=True), lcp.Lemke(), lcp.PGS()]
@@ -297,6 +302,122 @@ def test_hypothesis_unique_solution(problem):
         assert_solves(F3, q3, sol.lam, sol.y, str(solver))
         np.testing.assert_allclose(sol.lam[:n], ref, atol=1e-8)
         np.testing.assert_array_equal(sol.lam[n:], 0.0)
+
+
+#: A coarse grid: its values make exact ties and zeros, and exactly singular matrices.
+GRID = (-1.0, -0.5, 0.0, 0.5, 1.0)
+#: Every hypothesis problem is embedded in this size, so that each solver compiles once.
+EMBED = 5
+
+
+def _grid(draw, shape, values=GRID):
+    size = int(np.prod(shape))
+    items = draw(st.lists(st.sampled_from(values), min_size=size, max_size=size))
+    return np.array(items, dtype=float).reshape(shape)
+
+
+@st.composite
+def psd_lcp(draw):
+    """F = A A^T + (K - K^T)/2 with A of rank r <= n (r < n: singular), n <= 5."""
+    n = draw(st.integers(1, EMBED))
+    r = draw(st.integers(0, n))
+    A = _grid(draw, (n, r))
+    K = _grid(draw, (n, n)) * draw(st.sampled_from((0.0, 1.0)))
+    return A @ A.T + (K - K.T) / 2, _grid(draw, (n,))
+
+
+@st.composite
+def friction_lcp(draw):
+    """The benchmarks' friction LCP (tests' `box`, `dual`), n = nc + 3 <= 5.
+
+    nc soft contacts (y_i = gap_i + lambda_i / k_i, decoupled) that push the box, then the
+    friction cone row gamma (y = mu m g - lambda+ - lambda-) and the friction pair
+    (y+- = +-v + gamma +- a (lambda+ - lambda-) +- b . lambda_c). q as the systems make it:
+    mu m g >= 0 (0: no friction to give), the pair's +-v exactly opposite, zeros and ties.
+    """
+    nc = draw(st.integers(0, 2))
+    g, p, m = nc, nc + 1, nc + 2
+    F = np.zeros((nc + 3, nc + 3))
+    F[:nc, :nc] = np.diag(_grid(draw, (nc,), (0.01, 0.1, 1.0)))
+    F[g, [p, m]] = -1.0
+    F[[p, m], g] = 1.0
+    a = draw(st.sampled_from((0.5, 1.0, 2.0)))
+    F[p, p] = F[m, m] = a
+    F[p, m] = F[m, p] = -a
+    b = _grid(draw, (nc,), (-1.0, 0.0, 1.0))
+    F[p, :nc], F[m, :nc] = b, -b
+    q = np.zeros(nc + 3)
+    q[:nc] = _grid(draw, (nc,))
+    q[g] = draw(st.sampled_from((0.0, 0.5, 1.0)))
+    v = draw(st.sampled_from(GRID))
+    q[p], q[m] = v, -v
+    return F, q
+
+
+@st.composite
+def diagonal_lcp(draw):
+    """A positive diagonal F (the cartpole's walls), entries over six decades."""
+    n = draw(st.integers(1, EMBED))
+    d = st.one_of(st.sampled_from((1e-3, 0.1, 1.0, 10.0)), st.floats(1e-3, 1e3))
+    F = np.diag(draw(st.lists(d, min_size=n, max_size=n)))
+    return F, _grid(draw, (n,)) * draw(st.sampled_from((1e-3, 1.0, 1e3)))
+
+
+def embed(F, q, size=EMBED):
+    """(F, q) in `size` dimensions, the extra rows decoupled (F_ii = 1, q_i = 1: lambda_i = 0)."""
+    n = len(q)
+    F_big, q_big = np.eye(size), np.ones(size)
+    F_big[:n, :n], q_big[:n] = F, q
+    return F_big, q_big
+
+
+def check_hypothesis_problem(F, q, solvers):
+    """Every success solves the LCP; on a solvable one (per the reference) none fails.
+
+    Returns the reference's distinct solutions.
+    """
+    ref = distinct(brute_force(F, q))
+    event("solvable" if ref else "no basic solution")
+    F_big, q_big = embed(F, q)
+    n = len(q)
+    for solver in solvers:
+        sol = lcp.solve_lcp(F_big, q_big, solver)
+        what = f"{solver} on F = {F.tolist()}, q = {q.tolist()}"
+        if bool(sol.result == RESULTS.successful):
+            assert_solves(F_big, q_big, sol.lam, sol.y, what)
+            np.testing.assert_array_equal(sol.lam[n:], 0.0, err_msg=what)
+        else:
+            assert not ref, f"{what}: result {int(sol.result._value)} on a solvable LCP"
+    return ref
+
+
+EXACT = [lcp.Enumeration(), lcp.Lemke()]  # solve every solvable LCP of these classes
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(psd_lcp())
+def test_hypothesis_psd(problem):
+    check_hypothesis_problem(*problem, EXACT)
+
+
+@settings(max_examples=100, deadline=None, derandomize=True)
+@given(friction_lcp())
+def test_hypothesis_friction(problem):
+    ref = check_hypothesis_problem(*problem, EXACT)
+    if ref:
+        # A friction LCP with mu m g >= 0 is always solvable (the reference agrees).
+        event(f"{len(ref)} basic solution(s)")
+    else:
+        pytest.fail(f"no basic solution found for {problem}")
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(diagonal_lcp())
+def test_hypothesis_diagonal(problem):
+    F, q = problem
+    (ref,) = check_hypothesis_problem(F, q, [lcp.Diagonal(), *EXACT])
+    sol = lcp.solve_lcp(*embed(F, q), lcp.Diagonal())
+    np.testing.assert_allclose(sol.lam[: len(q)], ref, rtol=1e-12, atol=0)
 
 
 # ----------------------------------------------------------------------------------------
@@ -395,6 +516,59 @@ def test_no_retracing_on_repeated_eager_calls():
     assert solver.traces.count == 2  # one trace for the batch, one for the single problem
 
 
+_TRACE_EVENT = "/jax/core/compile/jaxpr_trace_duration"  # JAX records it for every trace
+
+
+@contextlib.contextmanager
+def traces():
+    """The JAX traces (names of the events) recorded inside the block."""
+    seen = []
+
+    def listen(event, duration, **kwargs):
+        if event == _TRACE_EVENT:
+            seen.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        yield seen
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+
+
+def test_trace_counter_sees_a_trace():
+    F, q = stack(p_matrices(np.random.default_rng(9), 3, 7))
+    with traces() as seen:
+        lcp.solve_lcp_batch(F, q, lcp.Lemke(max_steps=97)).lam.block_until_ready()  # new
+    assert seen
+
+
+#: Fresh problems of one structure per call: Auto resolves a concrete F on every call, and
+#: must come back to an equal solver (the static argument of the jitted solve).
+RETRACE_CASES = {
+    "p_matrix": lambda rng: p_matrices(rng, 3, 24),  # -> Enumeration()
+    "box": lambda rng: box(rng, 24, degenerate=True),  # -> Enumeration(zeros=...)
+    "dual": lambda rng: dual(rng, 24),  # 1/k per lane -> BlockTriangular
+    "cartpole": lambda rng: cartpole(rng, 24),  # -> Diagonal()
+}
+
+
+@pytest.mark.parametrize("case", sorted(RETRACE_CASES))
+def test_no_retracing_on_repeated_calls_with_auto(case):
+    rng = np.random.default_rng(6)
+
+    def calls():  # the default solver, Auto()
+        F, q = stack(RETRACE_CASES[case](rng))
+        lcp.solve_lcp_batch(F, q).lam.block_until_ready()
+        lcp.solve_lcp_batch(F[..., 0], q).lam.block_until_ready()  # shared F
+        lcp.solve_lcp(F[..., 0], q[:, 0]).lam.block_until_ready()
+
+    calls()  # the first call traces
+    with traces() as seen:
+        for _ in range(3):
+            calls()
+    assert seen == []
+
+
 # ----------------------------------------------------------------------------------------
 # Failure paths and messages
 
@@ -464,10 +638,38 @@ def test_wrong_structure_and_singular():
         lcp.solve_lcp(box_F, q, lcp.Diagonal(), throw=True).lam.block_until_ready()
 
 
+#: Every member of RESULTS (a new one must be added here, and so gets checked below).
+FAILURES = (
+    "secondary_ray",
+    "max_steps_reached",
+    "singular",
+    "nonfinite_input",
+    "pgs_not_converged",
+    "wrong_structure",
+)
+ACTIONS = r"\b(use|try|raise|lower|increase|decrease|rescale|check|pass|set)\b"
+SOLVER_CLASSES = (lcp.Auto, lcp.Diagonal, lcp.Enumeration, lcp.Lemke, lcp.PGS)
+
+
 def test_every_result_message_says_what_to_do():
-    for name in ("secondary_ray", "max_steps_reached", "singular", "nonfinite_input"):
-        assert RESULTS[getattr(RESULTS, name)]
-    assert "raise max_steps" in RESULTS[RESULTS.max_steps_reached]
+    # eqx.Enumeration has no public way to list its members.
+    assert set(RESULTS._name_to_item) == {"successful", *FAILURES}
+    assert RESULTS[RESULTS.successful] == ""
+    options = {f.name for cls in SOLVER_CLASSES for f in dataclasses.fields(cls)}
+    messages = {}
+    for name in FAILURES:
+        message = RESULTS[getattr(RESULTS, name)]
+        assert re.search(ACTIONS, message), f"{name}: no action in {message!r}"
+        # Options it says to change are options of a solver; solvers it suggests exist.
+        for verb_option in re.finditer(r"\b(?:raise|lower) (\w+)(?: or (\w+))?", message):
+            for option in filter(None, verb_option.groups()):
+                assert option in options, f"{name}: {option!r} is no solver's option"
+        for suggested in re.findall(r"\b(\w+)\(\)", message):
+            assert isinstance(getattr(lcp, suggested)(), lcp.AbstractLCPSolver), name
+        messages[name] = message
+    assert len(set(messages.values())) == len(FAILURES)  # one message per cause
+    assert "raise max_steps" in messages["max_steps_reached"]
+    assert "raise max_sweeps" in messages["pgs_not_converged"]
 
 
 # ----------------------------------------------------------------------------------------

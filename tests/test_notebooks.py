@@ -1,4 +1,5 @@
-"""The notebooks run top to bottom in small mode, and are committed without outputs.
+"""The notebooks run top to bottom in small mode, are committed without outputs, and their
+figures have labelled axes and the legends they need.
 
 Each notebook is executed by nbclient in a kernel of *this* interpreter (a kernel spec written
 to a temporary folder, so that no user-level "python3" spec can point elsewhere), with the
@@ -6,25 +7,99 @@ working directory `notebooks/` and `SDLCS_NOTEBOOK_SMALL=1`. Warnings raised ins
 kernel stay there (they print to the cell's stderr); only a cell error fails the test. The
 notebooks share one persistent JAX compilation cache for the session, so a system structure
 compiled by one notebook is reused by the next (measured: 92 s -> 74 s for the four).
+
+The figure check runs in the same execution: a first cell (added in memory only) selects the
+Agg backend, under which `plt.show()` neither displays nor closes a figure, and a last cell
+runs `figure_problems` (its source sent to the kernel) on every open figure and prints the
+result for the test to assert on.
 """
 
+import inspect
 import json
 import os
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
-pytest.importorskip("matplotlib")
+Figure = pytest.importorskip("matplotlib.figure").Figure
 
 NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 KERNEL = "sdlcs-notebook-test"
 TIMEOUT_S = 600  # per cell
+MARKER = "FIGURE-CHECK "  # starts the line the last injected cell prints
+
+
+def figure_problems(figures) -> tuple[int, list[str]]:
+    """(axes checked, problems): axes with data but no x or y label, or no legend it needs.
+
+    An axes holds data if it has lines, collections, patches or images; hidden axes and
+    colorbars (label "<colorbar>") are exempt. Labels: its own, or for the axis it shares
+    with a twin (an axes at the same position, e.g. from `twinx`), the twin's. A legend is
+    needed where the axes has more than one distinct artist label (not starting with "_"): a
+    legend on the axes or on a twin whose entries include every one of those labels.
+    Self-contained (it runs inside the notebook's kernel).
+    """
+    import numpy as np
+
+    checked, problems = 0, []
+    for fig in figures:
+        name = f"figure {getattr(fig, 'number', '?')} ({fig.get_suptitle()!r})"
+        for k, ax in enumerate(fig.axes):
+            if not (ax.get_visible() and ax.axison) or ax.get_label() == "<colorbar>":
+                continue
+            if not (ax.lines or ax.collections or ax.patches or ax.images):
+                continue
+            checked += 1
+            where = f"{name}, axes {k} ({ax.get_title() or ax.get_title('left')!r})"
+            bounds = np.asarray(ax.get_position().bounds)
+            group = [ax] + [
+                other
+                for other in fig.axes
+                if other is not ax and np.allclose(other.get_position().bounds, bounds)
+            ]
+            for axis in ("x", "y"):
+                shared = getattr(ax, f"get_shared_{axis}_axes")()
+                owners = [a for a in group if a is ax or shared.joined(ax, a)]
+                if not any(getattr(a, f"get_{axis}label")().strip() for a in owners):
+                    problems.append(f"{where}: no {axis} label")
+            labels = set(ax.get_legend_handles_labels()[1])
+            if len(labels) > 1:
+                listed = set()
+                for a in group:
+                    if a.get_legend() is not None:
+                        listed |= {t.get_text() for t in a.get_legend().get_texts()}
+                if not labels <= listed:
+                    missing = ", ".join(sorted(labels - listed))
+                    problems.append(
+                        f"{where}: {len(labels)} labelled artists, not in a legend: {missing}"
+                    )
+    return checked, problems
+
+
+FIRST_CELL = """\
+import warnings
+
+import matplotlib
+
+matplotlib.use("Agg")  # figures stay open for the last cell (plt.show() is a no-op)
+warnings.filterwarnings("ignore", "FigureCanvasAgg is non-interactive")
+"""
+LAST_CELL = f"""\
+import json as _json
+
+import matplotlib.pyplot as _plt
+
+{inspect.getsource(figure_problems)}
+_checked, _problems = figure_problems([_plt.figure(n) for n in _plt.get_fignums()])
+print({MARKER!r} + _json.dumps(dict(axes=_checked, problems=_problems)))
+"""
 
 
 def test_notebooks_exist():
@@ -84,6 +159,8 @@ def test_notebook_runs(path, notebook_env, monkeypatch, record_property):
     monkeypatch.setenv("JUPYTER_PATH", jupyter_path)
     monkeypatch.setenv("JUPYTER_PLATFORM_DIRS", "1")
     nb = nbformat.read(path, as_version=4)
+    nb.cells.insert(0, nbformat.v4.new_code_cell(FIRST_CELL))
+    nb.cells.append(nbformat.v4.new_code_cell(LAST_CELL))
     client = nbclient.NotebookClient(
         nb,
         timeout=TIMEOUT_S,
@@ -103,3 +180,69 @@ def test_notebook_runs(path, notebook_env, monkeypatch, record_property):
         if output.output_type == "error"
     ]
     assert not errors, errors
+    lines = [
+        line
+        for output in nb.cells[-1].outputs
+        if output.output_type == "stream"
+        for line in output.text.splitlines()
+        if line.startswith(MARKER)
+    ]
+    assert len(lines) == 1, nb.cells[-1].outputs
+    check = json.loads(lines[0][len(MARKER) :])
+    assert check["axes"] > 0, f"{path.name}: no figure was checked"
+    assert not check["problems"], f"{path.name}:\n" + "\n".join(check["problems"])
+
+
+# The check itself, on figures built to pass and to fail it (in this process, no kernel).
+
+
+def test_figure_check_passes_labelled_figures():
+    fig = Figure()
+    ax1, ax2 = fig.subplots(1, 2)
+    ax1.plot([0, 1], [0, 1], label="a")
+    ax1.plot([0, 1], [1, 0], label="b")
+    ax1.plot([0, 1], [1, 1], label="_hidden")  # not a labelled artist
+    ax1.set(xlabel="time t [s]", ylabel="position [m]")
+    ax1.legend()
+    im = ax2.imshow(np.ones((2, 2)))
+    ax2.set(xlabel="column", ylabel="row")
+    fig.colorbar(im, ax=ax2)  # a colorbar axes: exempt
+    twin = ax1.twinx()  # x label from ax1; the legend on ax1 may list the twin's artists
+    twin.plot([0, 1], [2, 3], label="c")
+    twin.plot([0, 1], [3, 2], label="d")
+    twin.set_ylabel("force [N]")
+    ax1.legend(handles=ax1.lines[:2] + twin.lines)
+    fig.add_subplot(3, 3, 9).set_title("no data: not checked")
+    assert figure_problems([fig]) == (3, [])
+
+
+def test_figure_check_finds_each_problem():
+    fig = Figure()
+    fig.suptitle("bad")
+    axes = fig.subplots(1, 4)
+    for ax in axes:
+        ax.set_title(f"panel {id(ax)}")
+    axes[0].bar(["a", "b"], [1, 2])
+    axes[0].set_ylabel("count")
+    axes[1].plot([0, 1], [0, 1])
+    axes[1].set_xlabel("t [s]")
+    for ax in axes[2:]:
+        ax.plot([0, 1], [0, 1], label="one")
+        ax.plot([0, 1], [1, 0], label="two")
+        ax.set(xlabel="t [s]", ylabel="x [m]")
+    axes[3].legend(handles=axes[3].lines[:1])  # a legend that leaves "two" out
+    twin = axes[1].twinx()  # a twin adds no y label to its host
+    twin.set_ylabel("other [N]")
+    twin.plot([0, 1], [1, 1])
+    checked, problems = figure_problems([fig])
+    assert checked == 5
+    assert len(problems) == 4, problems
+    expected = [
+        (0, "no x label"),
+        (1, "no y label"),
+        (2, "2 labelled artists, not in a legend: one, two"),
+        (3, "not in a legend: two"),
+    ]
+    for problem, (k, text) in zip(problems, expected, strict=True):
+        assert problem.startswith(f"figure ? ('bad'), axes {k} ('panel {id(axes[k])}')")
+        assert text in problem

@@ -4,11 +4,11 @@ $z = \Phi^{-1}(u)$ with $u = (m + 1/2)\,2^{-52}$ from 52 random mantissa bits, s
 $u \in (0, 1)$ and the tails reach $|z| \approx 8.1$. AS 241 is accurate to about 1e-16
 relative; the transform avoids `erfinv` and integer-to-float conversion. Measured on the
 2-core CPU: 52 M vs 40 M normals/s for `jax.random.normal` (float64), and the cartpole
-verifier 1.23x faster with it (A/B in one process). Sharing one Horner evaluation between the
-central and the first tail branch (below) took the transform from about 8 to 5.4 ns per
-normal (83 vs 68 M normals/s including the threefry bits, A/B in one process); the bits
-themselves cost about 6.7 ns. Random numbers are still the larger part of the cartpole's
-rollout time (benchmarks/rollout_throughput.py, "profile").
+verifier 1.23x faster with it (A/B in one process). On a quiet machine the threefry bits
+cost about 6.4 ns per normal and the transform about 3.8 ns (97 M normals/s in all). Tried
+and not kept: one shared Horner evaluation for the central and first tail branch with the
+far tail under `lax.cond` (bit-identical, but 97 M/s as well: XLA already overlaps the
+branches), and Philox4x32-10 written in jnp (slower than threefry: 77 vs 101 M words/s).
 """
 
 from __future__ import annotations
@@ -44,39 +44,16 @@ def _poly(c, r):
     return acc
 
 
-def _poly_select(c1, c2, first, r):
-    """Horner's rule with coefficients `c1` where `first`, else `c2` (same order as `_poly`)."""
-    acc = jnp.where(first, c1[-1], c2[-1])
-    for a, b in zip(reversed(c1[:-1]), reversed(c2[:-1]), strict=True):
-        acc = acc * r + jnp.where(first, a, b)
-    return acc
-
-
 def ndtri(p):
-    r"""$\Phi^{-1}(p)$ for $p \in (0, 1)$ (AS 241).
-
-    Vectorised as one rational function per lane: the central and the first tail branch share
-    a single Horner evaluation with per-lane coefficients (one division instead of two), and
-    the far tail ($p < 1.4 \times 10^{-11}$, about one lane in $3 \times 10^{10}$) is
-    evaluated only when some lane needs it (`lax.cond`; under `vmap` both sides run). Every
-    lane performs the floating-point operations of the branch it falls in, so under `jit` the
-    result equals the form that computes all three branches and selects, bit for bit
-    (tests/test_normal.py).
-    """
+    r"""$\Phi^{-1}(p)$ for $p \in (0, 1)$ (AS 241; branch-free, every lane computes both)."""
     q = p - 0.5
-    central = jnp.abs(q) <= 0.425
+    r = 0.180625 - q * q
+    central = q * _poly(_A, r) / _poly(_B, r)
     s = jnp.sqrt(-jnp.log(jnp.minimum(p, 1.0 - p)))
-    t = jnp.where(central, 0.180625 - q * q, s - 1.6)
-    num = _poly_select(_A, _C, central, t)
-    den = _poly_select(_B, _D, central, t)
-    z = jnp.where(central, q * num, jnp.where(q < 0, -num, num)) / den
-    far = s > 5.0  # never true on a central lane (there s < 1.62)
-
-    def far_tail(z):
-        tail = _poly(_E, s - 5.0) / _poly(_F, s - 5.0)
-        return jnp.where(far, jnp.where(q < 0, -tail, tail), z)
-
-    return jax.lax.cond(jnp.any(far), far_tail, lambda z: z, z)
+    tail = jnp.where(
+        s <= 5.0, _poly(_C, s - 1.6) / _poly(_D, s - 1.6), _poly(_E, s - 5.0) / _poly(_F, s - 5.0)
+    )
+    return jnp.where(jnp.abs(q) <= 0.425, central, jnp.where(q < 0, -tail, tail))
 
 
 def uniform_open(bits):

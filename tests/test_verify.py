@@ -350,3 +350,19 @@ def test_progress_bar_only_when_asked(capsys):
     # the default is off when stderr is not a terminal (as under pytest)
     verify(plan, 3000, seed=0)
     assert capsys.readouterr().err == ""
+
+
+def test_chunks_in_flight_do_not_change_the_counts():
+    from sdlcs_jax._verify import _Runner
+
+    plan = terminal_plan(0.3)
+    counts = []
+    for lookahead in (0, 1, 3):
+        runner = _Runner(plan, 5, "all", None, 2048, lookahead=lookahead)
+        while runner.done < 9000:
+            runner.run_chunk(9000)
+        assert len(runner.pending) == 0 and runner.done == 9000
+        counts.append(runner.counts)
+    for c in counts[1:]:
+        assert all(np.array_equal(c[k], counts[0][k]) for k in c)
+    assert int(counts[0]["violations"]) == verify(plan, 9000, seed=5).violations

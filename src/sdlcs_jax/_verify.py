@@ -10,6 +10,7 @@ judges its baselines) or when any of its LCPs fails (a failure is a violation, a
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
 import math
@@ -32,8 +33,11 @@ from ._probability import (
 )
 from ._simulate import simulate
 
-#: Blocks of `_rollout.BLOCK` samples per device in one compiled call.
-DEFAULT_BLOCKS_PER_CALL = 16
+#: Blocks of `_rollout.BLOCK` samples per device in one compiled call: 65,536 samples per call
+#: on 2 devices. Memory does not grow with it (blocks are mapped one at a time); the sequential
+#: check looks at the counts after every call. Measured on the 2-core machine, cartpole, with
+#: one call in flight ahead: 2.0 / 2.27 / 2.37 M rollouts/s at 16 / 32 / 64 blocks.
+DEFAULT_BLOCKS_PER_CALL = 32
 
 _COMPILED: dict = {}
 
@@ -213,19 +217,28 @@ def _blocks_per_device(chunk_size: int | None) -> int:
 
 
 class _Runner:
-    """Streams chunks of samples for one plan and accumulates the counts (exact integers)."""
+    """Streams chunks of samples for one plan and accumulates the counts (exact integers).
 
-    def __init__(self, plan, seed, events, solver, chunk_size, count=False):
+    Dispatch is asynchronous: while the counts of one chunk are read back, the next
+    `lookahead` chunks are already running, so the devices do not idle between chunks. The
+    counts are taken in chunk order, so the numbers do not depend on the lookahead; a stopped
+    sequential check discards the chunks still in flight.
+    """
+
+    def __init__(self, plan, seed, events, solver, chunk_size, count=False, lookahead=1):
         self.entry = _compiled(plan, events, solver, count, _blocks_per_device(chunk_size))
         self.spec = self.entry["spec"]
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
         self.key = jax.random.key(seed)
+        self.lookahead = lookahead
         self.next_block = 0
+        self.pending: collections.deque = collections.deque()
         self.counts: dict[str, np.ndarray] | None = None
         self.compile_s = 0.0
-        self.sampling_s = 0.0  # time in the compiled chunks (no compilation, no set-up)
+        self.sampling_s = 0.0  # wall time since the first compiled chunk started
+        self._t_start: float | None = None
 
-    def run_chunk(self, n_total: int) -> None:
+    def _dispatch(self, n_total: int) -> None:
         import jax.numpy as jnp
 
         args = (self.key, jnp.int32(self.next_block), self.dyn, jnp.int32(n_total))
@@ -233,11 +246,17 @@ class _Runner:
             t = time.perf_counter()
             self.entry["compiled"] = self.entry["run"].lower(*args).compile()
             self.compile_s = time.perf_counter() - t
-        t = time.perf_counter()
-        out = self.entry["compiled"](*args)
-        out = {k: np.asarray(v, dtype=np.int64) for k, v in out.items()}
-        self.sampling_s += time.perf_counter() - t
+        if self._t_start is None:
+            self._t_start = time.perf_counter()
+        self.pending.append(self.entry["compiled"](*args))
         self.next_block += self.entry["blocks"]
+
+    def run_chunk(self, n_total: int) -> None:
+        """Add the next chunk's counts (of the samples below `n_total`)."""
+        while len(self.pending) <= self.lookahead and self.next_block * _rollout.BLOCK < n_total:
+            self._dispatch(n_total)
+        out = {k: np.asarray(v, dtype=np.int64) for k, v in self.pending.popleft().items()}
+        self.sampling_s = time.perf_counter() - self._t_start
         self.counts = out if self.counts is None else {k: self.counts[k] + out[k] for k in out}
 
     @property
@@ -293,8 +312,9 @@ def verify(
     c = runner.counts
     n, k = int(c["valid"]), int(c["violations"])
     assert n == samples, (n, samples)
-    # Throughput of the sampling itself: samples over the time spent in the compiled chunks
-    # (no compilation, no set-up; blocks past the last sample are skipped).
+    # Throughput of the sampling itself: samples over the wall time from the start of the
+    # first compiled chunk to the last chunk's counts (no compilation, no set-up, no replay;
+    # blocks past the last sample are skipped).
     rate = n / max(runner.sampling_s, 1e-9)
 
     replay_violates, X = _replay(plan, spec.events)

@@ -351,3 +351,36 @@ def test_subprocess_verify(plan_dir):
     )
     assert proc.returncode in (0, 1), proc.stderr
     assert "cartpole_softwalls" in proc.stdout and "P(viol)" in proc.stdout
+
+
+STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
+
+
+def test_unpromised_methods_get_no_verdict(tmp_path, capsys):
+    """Nominal, ERM and CCC plans promise no Delta: no verdict, and no FAIL exit status,
+    however often they violate (the ERM box plan misses its terminal set half the time)."""
+    plans = [STORED / "sliding_box_erm_b1000.json", STORED / "sliding_box_nominal_lcp.json"]
+    out_json = tmp_path / "r.json"
+    status = main(["verify", *map(str, plans), "--samples", "3000", "--json", str(out_json)])
+    out = capsys.readouterr().out
+    assert status == 0
+    assert "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability" in out
+    results = json.loads(out_json.read_text())["results"]
+    assert [r["verdict"] for r in results] == ["NO_DELTA", "NO_DELTA"]
+    assert [r["delta"] for r in results] == [None, None]
+    assert all(r["violation_probability"] > 0.3 for r in results)
+    # with a MIQPCC plan beside them, the verdicts and the exit status are its own
+    fail = STORED / "cartpole_softwalls_miqpcc_d0.5.json"  # FAILs on the exact LCP
+    assert main(["verify", str(plans[0]), str(fail), "--samples", "3000", "--quiet"]) == 1
+
+
+def test_check_needs_a_delta_for_unpromised_methods(tmp_path, capsys):
+    toml = tmp_path / "checks.toml"
+    toml.write_text(
+        f'[[check]]\nplan = "{STORED / "sliding_box_erm_b1000.json"}"\nexpect = "FAIL"\n'
+    )
+    assert main(["check", str(toml)]) == 2
+    err = capsys.readouterr().err
+    assert f"{toml}: check[0]: a 'erm' plan promises no violation probability" in err
+    toml.write_text(toml.read_text() + 'delta = 0.2\nevents = "terminal"\n')
+    assert main(["check", str(toml), "--quiet"]) == 0

@@ -366,3 +366,21 @@ def test_chunks_in_flight_do_not_change_the_counts():
     for c in counts[1:]:
         assert all(np.array_equal(c[k], counts[0][k]) for k in c)
     assert int(counts[0]["violations"]) == verify(plan, 9000, seed=5).violations
+
+
+def test_unpromised_plans_have_no_planned_delta():
+    from pathlib import Path
+
+    from sdlcs_jax._verify import NO_DELTA, planned_delta
+
+    stored = Path(__file__).resolve().parents[1] / "verify" / "plans"
+    erm = sj.load_plan(stored / "sliding_box_erm_b1000.json")
+    miqpcc = sj.load_plan(stored / "sliding_box_miqpcc_d0.1.json")
+    assert planned_delta(erm) is None and planned_delta(miqpcc) == 0.1
+    report = verify(erm, 2000, seed=0)
+    assert report.planned_delta is None and report.verdict == NO_DELTA
+    assert report.to_dict()["delta"] is None
+    with pytest.raises(ValueError, match="a 'erm' plan promises no violation probability"):
+        check(erm, max_samples=2000)
+    assert check(erm, 0.2, max_samples=100_000, events="terminal").verdict == "FAIL"
+    assert verify(miqpcc, 2000, seed=0).verdict == "PASS"

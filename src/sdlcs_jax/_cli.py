@@ -409,7 +409,7 @@ def _verify_row(path: Path, plan, report) -> list[str]:
         path.stem,
         plan.system.name,
         plan.method,
-        f"{plan.task.delta:g}",
+        "-" if report.planned_delta is None else f"{report.planned_delta:g}",
         f"{report.samples:,}",
         _fmt_p(report.probability),
         f"[{_fmt_p(lo)}, {_fmt_p(hi)}]",
@@ -444,7 +444,7 @@ def _result_record(path: Path, plan, report, seed: int) -> dict:
             "plan": str(path),
             "system": plan.system.name,
             "method": plan.method,
-            "delta": plan.task.delta,
+            "delta": report.planned_delta,  # None: the method promises no Delta
             "plan_status": plan.status,
             "seed": seed,
         }
@@ -477,6 +477,11 @@ def _cmd_verify(args) -> int:
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
+    if any(r["delta"] is None for r in records):
+        print(
+            "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "
+            "judge it with `sdlcs check` and a delta of your own."
+        )
     if args.json_out:
         _write(
             write_json_atomic,
@@ -535,7 +540,7 @@ def _read_checks(path: Path) -> list[dict]:
 
 
 def _cmd_check(args) -> int:
-    from ._verify import check
+    from ._verify import check, planned_delta
 
     path = Path(args.checks)
     entries = _read_checks(path)
@@ -544,6 +549,12 @@ def _cmd_check(args) -> int:
         if not f.is_file():
             raise UsageError(f"{path}: plan {f} does not exist")
     plans = _load_all(files)
+    for i, (entry, plan) in enumerate(zip(entries, plans, strict=True)):
+        if "delta" not in entry and planned_delta(plan) is None:
+            raise UsageError(
+                f"{path}: check[{i}]: a {plan.method!r} plan promises no violation "
+                "probability; give the bound to test as delta"
+            )
     rows, mismatches = [], 0
     for entry, f, plan in zip(entries, files, plans, strict=True):
         result = check(

@@ -33,6 +33,19 @@ from ._probability import (
 )
 from ._simulate import simulate
 
+#: Methods that plan no joint violation probability: the nominal plan is noise-free, ERM
+#: penalises an expectation and CCC bounds complementarity, not the task's constraints. Their
+#: task carries the benchmark's default Delta, which they never used.
+UNPROMISED_METHODS = ("nominal", "erm", "ccc")
+#: The verdict of a report whose plan promises no Delta.
+NO_DELTA = "NO_DELTA"
+
+
+def planned_delta(plan: Plan) -> float | None:
+    """The violation probability `plan` promises: its task's Delta, or None (see above)."""
+    return None if plan.method in UNPROMISED_METHODS else plan.task.delta
+
+
 #: Blocks of `_rollout.BLOCK` samples per device in one compiled call: 65,536 samples per call
 #: on 2 devices. Memory does not grow with it (blocks are mapped one at a time); the sequential
 #: check looks at the counts after every call. Measured on the 2-core machine, cartpole, with
@@ -61,7 +74,7 @@ class Report:
     wilson: tuple[float, float]
     confidence: float
     events: str
-    planned_delta: float
+    planned_delta: float | None  # None: the plan's method promises no Delta (NO_DELTA)
     per_constraint: dict[str, float]  # violated at any step where it applies
     per_step: np.ndarray  # (N+1,) a counted constraint violated at step k
     per_constraint_step: np.ndarray  # (L, N+1)
@@ -84,7 +97,13 @@ class Report:
 
     @property
     def verdict(self) -> str:
-        """PASS if the interval lies below the planned Delta, FAIL if above, else INCONCLUSIVE."""
+        """PASS if the interval lies below the planned Delta, FAIL if above, else INCONCLUSIVE.
+
+        NO_DELTA for a plan whose method promises no violation probability (nominal, ERM,
+        CCC): judge its estimate against your own bound, e.g. with `check(plan, delta=...)`.
+        """
+        if self.planned_delta is None:
+            return NO_DELTA
         if self.ci[1] <= self.planned_delta:
             return PASS
         if self.ci[0] > self.planned_delta:
@@ -338,7 +357,7 @@ def verify(
         wilson=wilson(k, n, confidence),
         confidence=confidence,
         events=events,
-        planned_delta=plan.task.delta,
+        planned_delta=planned_delta(plan),
         per_constraint={
             name: float(v) / n
             for name, v in zip(plan.task.constraint_names, c["per_constraint"], strict=True)
@@ -439,12 +458,20 @@ def check(
 
     Arguments:
         plan: the plan to test.
-        delta: the bound to test against (default: the plan's own Delta).
+        delta: the bound to test against (default: the plan's own Delta; required for the
+            methods in `UNPROMISED_METHODS`).
         confidence: 1 - the error probability of a decision.
         max_samples: the sample budget.
         seed, events, chunk_size, solver, progress: as for `verify`.
     """
-    delta = plan.task.delta if delta is None else float(delta)
+    if delta is None:
+        delta = planned_delta(plan)
+        if delta is None:
+            raise ValueError(
+                f"delta: a {plan.method!r} plan promises no violation probability; "
+                "pass the bound to test, e.g. delta=0.1"
+            )
+    delta = float(delta)
     if not (0 < delta < 1):
         raise ValueError(f"delta: expected a probability in (0, 1), got {delta!r}")
     _validate(max_samples, confidence, events)
@@ -476,4 +503,14 @@ def check(
     )
 
 
-__all__ = ["Report", "CheckResult", "verify", "check", "trajectories", "PASS", "FAIL"]
+__all__ = [
+    "Report",
+    "CheckResult",
+    "verify",
+    "check",
+    "trajectories",
+    "planned_delta",
+    "PASS",
+    "FAIL",
+    "NO_DELTA",
+]

@@ -178,6 +178,11 @@ BAD_CASES = [
         r"arrays\.Sigma_x\[20\]: covariance must",
     ),
     (("arrays", "x", 0, 1), BASE["task"]["x0"][1] + 1e-3, r"arrays\.x\[0\]: expected task\.x0 = "),
+    (
+        ("arrays", "Sigma_x", 0),
+        (np.asarray(BASE["task"]["Sigma0"]) * 2 + np.eye(2) * 1e-3).tolist(),
+        r"arrays\.Sigma_x\[0\]: expected task\.Sigma0 = ",
+    ),
 ]
 
 

@@ -556,6 +556,13 @@ def _read_plan(r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task) -> P
     Sigma_x = r.array(a["Sigma_x"], "arrays.Sigma_x", (N + 1, nx, nx))
     for k, S in enumerate(Sigma_x):
         r.psd(S, f"arrays.Sigma_x[{k}]")
+    Sigma0 = np.asarray(task.Sigma0)
+    # Sigma_x[0] is the task's Sigma0 by construction (every planner copies it)
+    if not np.all(np.abs(Sigma_x[0] - Sigma0) <= 1e-12 * (1.0 + np.abs(Sigma0))):
+        r.fail(
+            "arrays.Sigma_x[0]",
+            f"expected task.Sigma0 = {Sigma0.tolist()}, got {Sigma_x[0].tolist()}",
+        )
     try:
         return Plan(
             system=system,

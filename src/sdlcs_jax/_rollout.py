@@ -77,8 +77,10 @@ def _varying_entries(system: SDLCS) -> tuple[dict, bool]:
     theta0 = np.array([system.params[p] for p in names])
     # Affinity check at a few points far out in the tails: exact zeros of the sensitivities
     # mean "constant" only for an affine model.
-    shifts = np.random.default_rng(0).normal(size=(3, len(names))) * 6 * np.array(
-        [system.param_std[p] for p in names]
+    shifts = (
+        np.random.default_rng(0).normal(size=(3, len(names)))
+        * 6
+        * np.array([system.param_std[p] for p in names])
     )
 
     def matrices(theta):

@@ -14,11 +14,10 @@ from scipy import stats
 from sdlcs_jax import compare, systems
 from sdlcs_jax._compare import (
     PAPER_RESULTS,
-    _write_text_atomic,
     paper_settings,
     plan_filename,
 )
-from sdlcs_jax._plan_io import load_plan
+from sdlcs_jax._plan_io import load_plan, write_text_atomic
 from sdlcs_jax.baselines import residuals
 
 PLANS = Path(__file__).resolve().parents[1] / "verify" / "plans"
@@ -119,9 +118,9 @@ def test_deterministic_for_a_fixed_seed(compared, tmp_path):
 
 def test_text_is_written_atomically(tmp_path, monkeypatch):
     path = tmp_path / "table.md"
-    _write_text_atomic(path, "old\n")
+    write_text_atomic(path, "old\n")
     path.chmod(0o640)
-    _write_text_atomic(path, "new\n")
+    write_text_atomic(path, "new\n")
     assert path.read_text() == "new\n" and path.stat().st_mode & 0o777 == 0o640
 
     def fail(src, dst):
@@ -129,7 +128,7 @@ def test_text_is_written_atomically(tmp_path, monkeypatch):
 
     monkeypatch.setattr(os, "replace", fail)
     with pytest.raises(OSError, match="disk full"):
-        _write_text_atomic(path, "lost\n")
+        write_text_atomic(path, "lost\n")
     assert path.read_text() == "new\n"
     assert [p.name for p in tmp_path.iterdir()] == ["table.md"]  # no temporary file left
 

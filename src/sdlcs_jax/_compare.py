@@ -3,16 +3,13 @@ judged by one verifier, one sample count, one seed."""
 
 from __future__ import annotations
 
-import os
-import shutil
 import time
-import uuid
 from collections.abc import Iterable
 from pathlib import Path
 
 from . import systems
 from ._plan import Plan
-from ._plan_io import load_plan, save_plan, write_json_atomic
+from ._plan_io import load_plan, save_plan, write_json_atomic, write_text_atomic
 from ._planning import make_plan
 from ._verify import verify
 
@@ -155,27 +152,6 @@ def write_paper_plans(
     return written
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    """Write `text` to `path` atomically (a new file in the same folder, then a rename).
-
-    The temporary file is created with `open(..., "x")`, so it gets the mode `open(path, "w")`
-    would give a new file (0o666 less the umask); an existing file's mode is kept.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "x", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        if path.exists():
-            shutil.copymode(path, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def _fmt(p: float) -> str:
     return f"{p:.3f}" if p >= 0.001 or p == 0 else f"{p:.1e}"
 
@@ -232,7 +208,7 @@ def compare(
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        _write_text_atomic(out / f"{system_name}.md", md + "\n")
+        write_text_atomic(out / f"{system_name}.md", md + "\n")
         write_json_atomic(out / f"{system_name}.json", data)
     return md, data
 

@@ -170,13 +170,17 @@ def _is_benchmark_model(system: SDLCS) -> bool:
 
 
 def write_json_atomic(path: str | os.PathLike, data: Any) -> None:
-    """Write `data` as JSON to `path` atomically (a temporary file, then a rename).
+    """Write `data` as JSON to `path` atomically (see `write_text_atomic`)."""
+    write_text_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
 
-    The file gets the mode `open(path, "w")` would give it.
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """Write `text` to `path` atomically (a temporary file, then a rename).
+
+    The file gets the mode `open(path, "w")` would give it; nothing is left behind on failure.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(data, indent=1, allow_nan=False) + "\n"
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         os.chmod(tmp, _open_mode(path))

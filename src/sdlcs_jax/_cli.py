@@ -167,7 +167,9 @@ def _parser() -> argparse.ArgumentParser:
         Verify every plan file given (directories are searched for *.json). Prints one row
         per plan: the planned Delta, the estimated violation probability with its exact
         (Clopper-Pearson) interval, and the verdict: PASS if the interval lies below Delta,
-        FAIL if above, INCONCLUSIVE otherwise. Exit status 1 if any plan FAILS.""",
+        FAIL if above, INCONCLUSIVE otherwise; NO_DELTA for nominal, ERM and CCC plans,
+        which promise no violation probability (test them with `sdlcs check` and a delta).
+        Exit status 1 if any plan FAILS.""",
     )
     ve.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
     ve.add_argument("--samples", type=_samples, default=100_000, help="rollouts per plan (1e5)")

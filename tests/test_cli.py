@@ -275,6 +275,19 @@ def test_plan_cartpole_writes_a_loadable_plan(capsys, tmp_path):
     np.testing.assert_array_equal(plan.task.x0, task.x0)
 
 
+def test_plan_sigma_x_modes(tmp_path, capsys):
+    out = tmp_path / "m.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--contact", "lcp"]
+    argv += ["--u-bound", "6", "--sigma-x", "modes", "--quiet", "-o", str(out)]
+    assert main(argv) == 0
+    plan = load_plan(out)
+    assert plan.settings["sigma_x"] == "modes" and plan.settings["contact"] == "lcp"
+    nominal = ["plan", "cartpole_softwalls", "--delta", "0.5", "--method", "nominal"]
+    assert main([*nominal, "--sigma-x", "modes", "-o", str(tmp_path / "n.json")]) == 2
+    assert "the nominal plan is noise-free" in capsys.readouterr().err
+    assert not (tmp_path / "n.json").exists()
+
+
 def test_plan_quiet_prints_nothing(capsys, tmp_path):
     out = tmp_path / "q.json"
     argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--quiet", "-o", str(out)]

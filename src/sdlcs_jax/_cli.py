@@ -147,6 +147,13 @@ def _parser() -> argparse.ArgumentParser:
         default="paper",
         help="contact form: the paper's epsilon band, or y = 0 as the exact LCP",
     )
+    pl.add_argument(
+        "--sigma-x",
+        choices=("paper", "modes"),
+        default="paper",
+        help="state covariance: the paper's (lambda deterministic), or along the plan's own "
+        "contact modes, re-planned to a fixed point (miqpcc)",
+    )
     pl.add_argument("--u-bound", type=_positive, default=None, help="override the input bound")
     pl.add_argument(
         "--lambda-u",
@@ -386,6 +393,7 @@ def _cmd_plan(args) -> int:
             beta=args.beta,
             delta_z=args.delta_z,
             contact=args.contact,
+            sigma_x=args.sigma_x,
             verbose=not args.quiet,
         )
     except PlanningError as exc:

@@ -20,6 +20,7 @@ def make_plan(
     beta: float = 1e3,
     delta_z: float = 0.5,
     contact: str = "paper",
+    sigma_x: str = "paper",
     verbose: bool = False,
 ) -> Plan:
     """Plan with `method`: "miqpcc" (the paper's), "nominal", "erm" or "ccc".
@@ -33,6 +34,8 @@ def make_plan(
         delta_z: the CCC risk (ccc).
         contact: "paper" (the paper's epsilon band in contact) or "lcp" (y-bar = 0 in
             contact: the plan is what the exact LCP does; miqpcc, nominal).
+        sigma_x: "paper" (the paper's state covariance) or "modes" (along the plan's own
+            contact modes, re-planned to a fixed point; miqpcc only).
         verbose: print solver progress.
     """
     if method not in PLANNING_METHODS:
@@ -40,6 +43,9 @@ def make_plan(
     if method in ("miqpcc", "nominal"):
         from .plan import plan_miqpcc, plan_nominal
 
+        if method == "nominal" and sigma_x != "paper":
+            raise ValueError("sigma_x: the nominal plan is noise-free; it has no covariance")
+        extra = {"sigma_x": sigma_x} if method == "miqpcc" else {}
         fn = plan_miqpcc if method == "miqpcc" else plan_nominal
         return fn(
             system,
@@ -49,6 +55,7 @@ def make_plan(
             mip_gap=mip_gap,
             contact=contact,
             verbose=verbose,
+            **extra,
         )
     from .baselines import plan_ccc, plan_erm
 

@@ -11,6 +11,7 @@ from ._coefficients import Coefficients as Coefficients
 from ._coefficients import coefficients as coefficients
 from ._coefficients import with_cost_cutoff as with_cost_cutoff
 from ._miqpcc import MIQP_SOLVERS as MIQP_SOLVERS
+from ._miqpcc import SIGMA_X_MODES as SIGMA_X_MODES
 from ._miqpcc import Handles as Handles
 from ._miqpcc import SolveInfo as SolveInfo
 from ._miqpcc import build as build
@@ -28,6 +29,9 @@ from ._precheck import precheck as precheck
 from ._propagate import RiskMultipliers as RiskMultipliers
 from ._propagate import covariance_parts as covariance_parts
 from ._propagate import propagate_covariance as propagate_covariance
+from ._propagate import (
+    propagate_covariance_along_modes as propagate_covariance_along_modes,
+)
 from ._propagate import psi as psi
 from ._propagate import risk_multipliers as risk_multipliers
 from ._propagate import sigma_cl as sigma_cl

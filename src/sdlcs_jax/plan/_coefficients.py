@@ -71,7 +71,9 @@ class Coefficients:
         return dataclasses.replace(self, **changes)
 
 
-def coefficients(system: SDLCS, task: Task, *, contact: str = "paper") -> Coefficients:
+def coefficients(
+    system: SDLCS, task: Task, *, contact: str = "paper", Sigma_x: np.ndarray | None = None
+) -> Coefficients:
     r"""The paper's constants for `(system, task)`, with the constant big-M `task.big_m`.
 
     Arguments:
@@ -79,11 +81,19 @@ def coefficients(system: SDLCS, task: Task, *, contact: str = "paper") -> Coeffi
         contact: "paper" (contact band $[\zeta\psi, \epsilon - \zeta\psi]$) or "lcp" (contact
             band $[0, 0]$: the noise-free LCP's $y = 0$; no-contact keeps
             $\bar y \ge \epsilon + \eta\psi$).
+        Sigma_x: `(N+1, nx, nx)` state covariances to use (default: `propagate_covariance`,
+            the paper's; see also `propagate_covariance_along_modes`).
     """
     if contact not in CONTACT_FORMS:
         raise ValueError(f"contact: expected one of {CONTACT_FORMS}, got {contact!r}")
     N, nc = task.horizon, system.nc
-    Sigma_x = propagate_covariance(system, task)
+    if Sigma_x is None:
+        Sigma_x = propagate_covariance(system, task)
+    Sigma_x = np.asarray(Sigma_x, dtype=np.float64)
+    if Sigma_x.shape != (N + 1, system.nx, system.nx):
+        raise ValueError(
+            f"Sigma_x: expected shape {(N + 1, system.nx, system.nx)}, got {Sigma_x.shape}"
+        )
     ps = psi(system, task, Sigma_x)
     mult = risk_multipliers(task, nc)
     G, b, _, active = task.constraint_arrays()

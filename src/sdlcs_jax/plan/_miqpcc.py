@@ -31,8 +31,14 @@ from .._plan import Plan
 from .._task import Task
 from ._coefficients import CONTACT_FORMS, Coefficients, coefficients, with_cost_cutoff
 from ._precheck import Diagnosis, precheck
+from ._propagate import propagate_covariance_along_modes
 from ._scip import WarmSCIP
 from ._tighten import tighten as tighten_bounds
+
+#: The planner's state covariance: the paper's (lambda deterministic), or propagated along the
+#: plan's own contact modes (the contact forces' response to the state; re-planned to a fixed
+#: point of the modes).
+SIGMA_X_MODES = ("paper", "modes")
 
 __all__ = [
     "Handles",
@@ -549,6 +555,7 @@ def _plan(
     options: dict[str, Any],
     plan_system: SDLCS | None = None,
     plan_task: Task | None = None,
+    Sigma_x: np.ndarray | None = None,
 ) -> Plan:
     if contact not in CONTACT_FORMS:
         raise ValueError(f"contact: expected one of {CONTACT_FORMS}, got {contact!r}")
@@ -562,7 +569,7 @@ def _plan(
     t_start = time.perf_counter()
 
     # 1. constants and the Lemma-1 pre-check: no solver has run yet
-    coef = coefficients(system, task, contact=contact)
+    coef = coefficients(system, task, contact=contact, Sigma_x=Sigma_x)
     diagnosis = precheck(system, task, coef=coef)
     if diagnosis.infeasible:
         raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")
@@ -678,6 +685,7 @@ def _plan(
     info = dataclasses.replace(info, solve_time=solver_time, gap=gap)
     settings = {
         "sigma_y": task.sigma_y,
+        "sigma_x": "paper" if Sigma_x is None else "given",
         "big_m": "tightened" if tighten else "constant",
         "big_m_value": task.big_m,
         "tighten": bool(tighten),
@@ -741,6 +749,20 @@ _COMMON_DOC = r"""
 """
 
 
+_SIGMA_X_DOC = r"""
+        sigma_x: "paper" (default): the paper's state covariance, which treats $\lambda$ as
+            deterministic (assumption 2). "modes": the covariance along the plan's own contact
+            modes, with the contact forces' response to the state
+            (`propagate_covariance_along_modes`); the problem is re-solved with it until the
+            modes repeat (the covariance depends on the modes, so this is a fixed point, not
+            one MIQP). It keeps the plan's promise where the paper's covariance is too narrow:
+            with `contact="lcp"`, the cartpole at Delta = 0.02 gives 0.045 with "paper" and
+            1.5e-4 with "modes" (docs/planner.md). Each re-plan gets `time_limit`; the plan's
+            `solve_time` is their sum, `settings["sigma_x_iterations"]` their count.
+        sigma_x_iterations: the most re-plans; `PlanningError` if the modes have not settled.
+"""
+
+
 def plan_miqpcc(
     system: SDLCS,
     task: Task,
@@ -755,11 +777,19 @@ def plan_miqpcc(
     contact: str = "paper",
     polish: str | None = "CLARABEL",
     verbose: bool = False,
+    sigma_x: str = "paper",
+    sigma_x_iterations: int = 5,
     **options,
 ) -> Plan:
-    return _plan(
-        system,
-        task,
+    if sigma_x not in SIGMA_X_MODES:
+        raise ValueError(f"sigma_x: expected one of {SIGMA_X_MODES}, got {sigma_x!r}")
+    if isinstance(sigma_x_iterations, bool) or not (
+        isinstance(sigma_x_iterations, int) and sigma_x_iterations >= 1
+    ):
+        raise ValueError(
+            f"sigma_x_iterations: expected a positive integer, got {sigma_x_iterations!r}"
+        )
+    common = dict(
         method="miqpcc",
         solver=solver,
         time_limit=time_limit,
@@ -773,12 +803,63 @@ def plan_miqpcc(
         verbose=verbose,
         options=options,
     )
+    plan = _plan(system, task, **common)
+    if sigma_x == "paper":
+        return plan
+    # "modes": re-plan with the covariance along the plan's own modes until they settle
+    history = [np.asarray(plan.z)]
+    solved = [plan]
+    for iteration in range(1, sigma_x_iterations + 1):
+        Sx, fallback = propagate_covariance_along_modes(
+            system, task, history[-1], return_fallback=True
+        )
+        plan = _plan(system, task, Sigma_x=Sx, **common)
+        history.append(np.asarray(plan.z))
+        if np.array_equal(history[-1], history[-2]):
+            solve_time = sum(p.solve_time for p in solved) + plan.solve_time
+            return _with_settings(
+                plan,
+                solve_time=solve_time,
+                sigma_x="modes",
+                sigma_x_iterations=iteration,
+                sigma_x_paper_steps=fallback,
+                sigma_x_solve_times=[float(p.solve_time) for p in [*solved, plan]],
+            )
+        solved.append(plan)
+    changed = [int(np.count_nonzero(b != a)) for a, b in zip(history, history[1:], strict=False)]
+    raise PlanningError(
+        f"sigma_x='modes': the plan's contact modes did not settle in {sigma_x_iterations} "
+        f"re-plans (modes changed per re-plan: {changed}); raise sigma_x_iterations or use "
+        "sigma_x='paper'"
+    )
+
+
+def _with_settings(plan: Plan, *, solve_time: float, **changes) -> Plan:
+    """`plan` with its settings updated and the solver time of every re-plan summed."""
+    return Plan(
+        system=plan.system,
+        task=plan.task,
+        method=plan.method,
+        u=plan.u,
+        x=plan.x,
+        lam=plan.lam,
+        z=plan.z,
+        Sigma_x=plan.Sigma_x,
+        psi=plan.psi,
+        objective=plan.objective,
+        status=plan.status,
+        gap=plan.gap,
+        solve_time=solve_time,
+        solver=plan.solver,
+        settings={**plan.settings, **changes},
+    )
 
 
 plan_miqpcc.__doc__ = (
     r"""Plan with the paper's MIQPCC.
 """
-    + _COMMON_DOC
+    + _COMMON_DOC.rstrip("\n")
+    + _SIGMA_X_DOC
     + r"""
     Returns:
         A `Plan` with method "miqpcc"; `plan.settings` records every setting above, the

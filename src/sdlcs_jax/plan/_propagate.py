@@ -28,6 +28,7 @@ __all__ = [
     "RiskMultipliers",
     "covariance_parts",
     "propagate_covariance",
+    "propagate_covariance_along_modes",
     "psi",
     "risk_multipliers",
     "sigma_cl",
@@ -108,6 +109,64 @@ def propagate_covariance(system: SDLCS, task: Task) -> np.ndarray:
         nxt = A @ out[k] @ A.T + step_noise
         out[k + 1] = 0.5 * (nxt + nxt.T)
     return out
+
+
+def propagate_covariance_along_modes(
+    system: SDLCS, task: Task, z, *, return_fallback: bool = False
+) -> np.ndarray | tuple[np.ndarray, list[int]]:
+    r"""State covariances with the contact forces' response to the state, along modes `z`.
+
+    The paper treats $\lambda$ as deterministic (its assumption 2), so `propagate_covariance`
+    ignores that a contact force reacts to the state: a soft wall is a spring. On the exact
+    LCP, a channel set $a$ in contact (y = 0) has $\lambda_a = -F_{aa}^{-1}(D_a x + E_a u +
+    h_a + v_a)$, so to first order in the deviations
+
+    $$\Sigma_{x_{k+1}} = A_k\Sigma_{x_k}A_k^\top + W + \Sigma_{C\lambda}(\lambda_u)
+    + K_k(V_{aa} + \Sigma_{F\lambda,aa})K_k^\top,\quad K_k = C_{:,a}F_{aa}^{-1},\quad
+    A_k = A - K_k D_{a,:},$$
+
+    with $a$ the channels in contact at step k ($z_{k,i}$ True), the paper's worst-case
+    $\Sigma_{C\lambda}$ and $\Sigma_{F\lambda}$ (at $\lambda_u$), and no change where no
+    channel is in contact. It is exact for samples that stay in the planned modes (linear
+    dynamics in each mode); with every $z$ False it equals `propagate_covariance`.
+
+    Where $F_{aa}$ is singular (sticking friction: the friction force is not a function of the
+    state through this channel set alone), the step falls back to the paper's propagation,
+    and `return_fallback` lists those steps.
+
+    Arguments:
+        system, task: the problem (nominal A, C, D, F; W, V; Sigma0; lambda_u).
+        z: `(N, nc)` bool, the planned contact modes.
+        return_fallback: also return the steps that used the paper's propagation.
+
+    Returns:
+        `(N+1, nx, nx)` array (and the list of fallback steps).
+    """
+    z = np.asarray(z, dtype=bool)
+    N, nc = task.horizon, system.nc
+    if z.shape != (N, nc):
+        raise ValueError(f"z: expected shape {(N, nc)}, got {z.shape}")
+    nom = system.nominal
+    A, C, D, F = (np.asarray(getattr(nom, f), dtype=np.float64) for f in "ACDF")
+    V = np.asarray(system.V, dtype=np.float64)
+    step_noise = sigma_cl(system, task.lambda_u) + np.asarray(system.W, dtype=np.float64)
+    f_var = covariance_parts(system, task, mode="paper")["F lambda_u"]  # (N, nc)
+    out = np.zeros((N + 1, system.nx, system.nx))
+    out[0] = np.asarray(task.Sigma0, dtype=np.float64)
+    fallback: list[int] = []
+    for k in range(N):
+        a = np.flatnonzero(z[k])
+        Ak, extra = A, 0.0
+        Faa = F[np.ix_(a, a)]
+        if a.size and np.linalg.cond(Faa) > 1e12:
+            fallback.append(k)
+        elif a.size:
+            K = C[:, a] @ np.linalg.inv(Faa)
+            Ak = A - K @ D[a, :]
+            extra = K @ (V[np.ix_(a, a)] + np.diag(f_var[k, a])) @ K.T
+        nxt = Ak @ out[k] @ Ak.T + step_noise + extra
+        out[k + 1] = 0.5 * (nxt + nxt.T)
+    return (out, fallback) if return_fallback else out
 
 
 def covariance_parts(

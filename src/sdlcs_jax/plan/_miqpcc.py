@@ -757,8 +757,13 @@ _SIGMA_X_DOC = r"""
             modes repeat (the covariance depends on the modes, so this is a fixed point, not
             one MIQP). It keeps the plan's promise where the paper's covariance is too narrow:
             with `contact="lcp"`, the cartpole at Delta = 0.02 gives 0.045 with "paper" and
-            1.5e-4 with "modes" (docs/planner.md). Each re-plan gets `time_limit`; the plan's
-            `solve_time` is their sum, `settings["sigma_x_iterations"]` their count.
+            1.2e-4 with "modes" (docs/planner.md). It is a linearisation in the planned
+            modes: for stiff contacts whose samples switch modes (the dual manipulators) it
+            over-predicts the spread and can make the problem infeasible. Each re-plan gets
+            `time_limit`; the plan's `solve_time` is their sum, `settings["sigma_x_iterations"]`
+            their count, and
+            `settings["sigma_x_paper_steps"]` the steps whose contact set has a singular F
+            (sticking friction), where the paper's propagation is kept.
         sigma_x_iterations: the most re-plans; `PlanningError` if the modes have not settled.
 """
 

@@ -456,3 +456,15 @@ def test_plan_inputs_outside_bounds_rejected():
     u[4, 0] = 3.5
     with pytest.raises(ValueError, match=r"Plan\.u: u\[4, 0\] = 3\.5 outside the task's input"):
         plan_from_inputs(system, task, u)
+
+
+def test_plan_replace_validates_like_a_new_plan():
+    stored = Path(__file__).resolve().parents[1] / "verify" / "plans"
+    plan = load_plan(stored / "sliding_box_miqpcc_d0.1.json")
+    other = plan.replace(status="time_limit", settings={**plan.settings, "note": "x"})
+    assert other.status == "time_limit" and other.settings["note"] == "x"
+    np.testing.assert_array_equal(other.u, plan.u)
+    with pytest.raises(TypeError, match=r"Plan.replace: unknown field\(s\) \['colour'\]"):
+        plan.replace(colour="red")
+    with pytest.raises(ValueError, match="Plan.method"):
+        plan.replace(method="magic")

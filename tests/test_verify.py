@@ -210,34 +210,10 @@ def test_check_stops_early():
 def test_replay_deviation_reported():
     plan = terminal_plan(0.1)
     assert verify(plan, 1000).replay_max_dev < 1e-12
-    shifted = sj._plan.Plan(
-        **{
-            **_plan_kwargs(plan),
-            "x": np.asarray(plan.x) + np.array([0.0, 0.25]),
-        }
-    )
+    shifted = plan.replace(x=np.asarray(plan.x) + np.array([0.0, 0.25]))
     report = verify(shifted, 1000)
     assert report.replay_max_dev == pytest.approx(0.25)
     np.testing.assert_allclose(report.replay_dev, [0.0, 0.25], atol=1e-12)
-
-
-def _plan_kwargs(plan):
-    return dict(
-        system=plan.system,
-        task=plan.task,
-        method=plan.method,
-        u=plan.u,
-        x=plan.x,
-        lam=plan.lam,
-        z=plan.z,
-        Sigma_x=plan.Sigma_x,
-        psi=plan.psi,
-        objective=plan.objective,
-        status=plan.status,
-        gap=plan.gap,
-        solve_time=plan.solve_time,
-        solver=plan.solver,
-    )
 
 
 def test_terminal_events_ignore_running_constraints():

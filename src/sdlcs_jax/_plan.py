@@ -117,6 +117,30 @@ class Plan(eqx.Module):
             sorted((str(k), _freeze(v)) for k, v in (settings or {}).items())
         )
 
+    def replace(self, **changes) -> Plan:
+        """A copy with `changes` (any constructor argument), validated like a new plan."""
+        fields = {
+            "system": self.system,
+            "task": self.task,
+            "method": self.method,
+            "u": self.u,
+            "x": self.x,
+            "lam": self.lam,
+            "z": self.z,
+            "Sigma_x": self.Sigma_x,
+            "psi": self.psi,
+            "objective": self.objective,
+            "status": self.status,
+            "gap": self.gap,
+            "solve_time": self.solve_time,
+            "solver": self.solver,
+            "settings": self.settings,
+        }
+        unknown = sorted(set(changes) - set(fields))
+        if unknown:
+            raise TypeError(f"Plan.replace: unknown field(s) {unknown}; expected {sorted(fields)}")
+        return Plan(**{**fields, **changes})
+
     @property
     def settings(self) -> dict[str, Any]:
         return dict(self.setting_items)

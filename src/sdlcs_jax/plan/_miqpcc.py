@@ -841,23 +841,7 @@ def plan_miqpcc(
 
 def _with_settings(plan: Plan, *, solve_time: float, **changes) -> Plan:
     """`plan` with its settings updated and the solver time of every re-plan summed."""
-    return Plan(
-        system=plan.system,
-        task=plan.task,
-        method=plan.method,
-        u=plan.u,
-        x=plan.x,
-        lam=plan.lam,
-        z=plan.z,
-        Sigma_x=plan.Sigma_x,
-        psi=plan.psi,
-        objective=plan.objective,
-        status=plan.status,
-        gap=plan.gap,
-        solve_time=solve_time,
-        solver=plan.solver,
-        settings={**plan.settings, **changes},
-    )
+    return plan.replace(solve_time=solve_time, settings={**plan.settings, **changes})
 
 
 plan_miqpcc.__doc__ = (

@@ -118,8 +118,7 @@ def test_modes_that_never_settle_raise(monkeypatch):
         if flip["n"] % 2:  # every other solve pretends to choose other modes
             z = np.asarray(plan.z).copy()
             z[-1, 0] = not z[-1, 0]
-            plan = _miqpcc._with_settings(plan, solve_time=plan.solve_time)
-            object.__setattr__(plan, "z", jnp.asarray(z))
+            plan = plan.replace(z=z)
         return plan
 
     monkeypatch.setattr(_miqpcc, "_plan", alternating)

@@ -454,7 +454,6 @@ def _result_record(path: Path, plan, report, seed: int) -> dict:
             "plan": str(path),
             "system": plan.system.name,
             "method": plan.method,
-            "delta": report.planned_delta,  # None: the method promises no Delta
             "plan_status": plan.status,
             "seed": seed,
         }

@@ -310,6 +310,12 @@ class _Reader:
         self.psd(M, where)
         return M
 
+    def matches(self, value, reference, where: str, name: str, *, rtol: float) -> None:
+        """`value` equals the task's `reference` (called `name`) to `rtol` (1 + |reference|)."""
+        value, reference = np.asarray(value), np.asarray(reference)
+        if not np.all(np.abs(value - reference) <= rtol * (1.0 + np.abs(reference))):
+            self.fail(where, f"expected {name} = {reference.tolist()}, got {value.tolist()}")
+
     def psd(self, M: np.ndarray, where: str) -> None:
         """`M` (n, n) is a covariance: symmetric and positive semidefinite (to rounding)."""
         if not np.allclose(M, M.T, rtol=1e-10, atol=1e-300):
@@ -552,21 +558,14 @@ def _read_plan(r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task) -> P
         r.fail("plan.settings", f"expected an object, got {_kind(settings)}")
     r.settings(settings, "plan.settings")
     x = r.array(a["x"], "arrays.x", (N + 1, nx))
-    x0 = np.asarray(task.x0)
     # x[0] = x0 is an equality constraint of the MIQP, met to the solver's feasibility
     # tolerance (stored plans: up to 5e-8); more than 1e-6 means an edited or mismatched file
-    if not np.all(np.abs(x[0] - x0) <= 1e-6 * (1.0 + np.abs(x0))):
-        r.fail("arrays.x[0]", f"expected task.x0 = {x0.tolist()}, got {x[0].tolist()}")
+    r.matches(x[0], task.x0, "arrays.x[0]", "task.x0", rtol=1e-6)
     Sigma_x = r.array(a["Sigma_x"], "arrays.Sigma_x", (N + 1, nx, nx))
     for k, S in enumerate(Sigma_x):
         r.psd(S, f"arrays.Sigma_x[{k}]")
-    Sigma0 = np.asarray(task.Sigma0)
     # Sigma_x[0] is the task's Sigma0 by construction (every planner copies it)
-    if not np.all(np.abs(Sigma_x[0] - Sigma0) <= 1e-12 * (1.0 + np.abs(Sigma0))):
-        r.fail(
-            "arrays.Sigma_x[0]",
-            f"expected task.Sigma0 = {Sigma0.tolist()}, got {Sigma_x[0].tolist()}",
-        )
+    r.matches(Sigma_x[0], task.Sigma0, "arrays.Sigma_x[0]", "task.Sigma0", rtol=1e-12)
     try:
         return Plan(
             system=system,

@@ -761,9 +761,8 @@ _SIGMA_X_DOC = r"""
             modes: for stiff contacts whose samples switch modes (the dual manipulators) it
             over-predicts the spread and can make the problem infeasible. Each re-plan gets
             `time_limit`; the plan's `solve_time` is their sum, `settings["sigma_x_iterations"]`
-            their count, and
-            `settings["sigma_x_paper_steps"]` the steps whose contact set has a singular F
-            (sticking friction), where the paper's propagation is kept.
+            their count, and `settings["sigma_x_paper_steps"]` the steps whose contact set
+            has a singular F (sticking friction), where the paper's propagation is kept.
         sigma_x_iterations: the most re-plans; `PlanningError` if the modes have not settled.
 """
 
@@ -808,40 +807,31 @@ def plan_miqpcc(
         verbose=verbose,
         options=options,
     )
-    plan = _plan(system, task, **common)
+    plans = [_plan(system, task, **common)]
     if sigma_x == "paper":
-        return plan
-    # "modes": re-plan with the covariance along the plan's own modes until they settle
-    history = [np.asarray(plan.z)]
-    solved = [plan]
+        return plans[0]
+    # "modes": re-plan with the covariance along the last plan's modes until they repeat
     for iteration in range(1, sigma_x_iterations + 1):
         Sx, fallback = propagate_covariance_along_modes(
-            system, task, history[-1], return_fallback=True
+            system, task, plans[-1].z, return_fallback=True
         )
-        plan = _plan(system, task, Sigma_x=Sx, **common)
-        history.append(np.asarray(plan.z))
-        if np.array_equal(history[-1], history[-2]):
-            solve_time = sum(p.solve_time for p in solved) + plan.solve_time
-            return _with_settings(
-                plan,
-                solve_time=solve_time,
-                sigma_x="modes",
-                sigma_x_iterations=iteration,
-                sigma_x_paper_steps=fallback,
-                sigma_x_solve_times=[float(p.solve_time) for p in [*solved, plan]],
-            )
-        solved.append(plan)
-    changed = [int(np.count_nonzero(b != a)) for a, b in zip(history, history[1:], strict=False)]
+        plans.append(_plan(system, task, Sigma_x=Sx, **common))
+        if np.array_equal(plans[-1].z, plans[-2].z):
+            times = [float(p.solve_time) for p in plans]
+            settings = {
+                **plans[-1].settings,
+                "sigma_x": "modes",
+                "sigma_x_iterations": iteration,
+                "sigma_x_paper_steps": fallback,
+                "sigma_x_solve_times": times,
+            }
+            return plans[-1].replace(solve_time=sum(times), settings=settings)
+    changed = [int(np.count_nonzero(b.z != a.z)) for a, b in zip(plans, plans[1:], strict=False)]
     raise PlanningError(
         f"sigma_x='modes': the plan's contact modes did not settle in {sigma_x_iterations} "
         f"re-plans (modes changed per re-plan: {changed}); raise sigma_x_iterations or use "
         "sigma_x='paper'"
     )
-
-
-def _with_settings(plan: Plan, *, solve_time: float, **changes) -> Plan:
-    """`plan` with its settings updated and the solver time of every re-plan summed."""
-    return plan.replace(solve_time=solve_time, settings={**plan.settings, **changes})
 
 
 plan_miqpcc.__doc__ = (

@@ -101,14 +101,9 @@ def propagate_covariance(system: SDLCS, task: Task) -> np.ndarray:
     Returns:
         `(N+1, nx, nx)` array.
     """
-    A = np.asarray(system.nominal.A, dtype=np.float64)
-    step_noise = sigma_cl(system, task.lambda_u) + np.asarray(system.W, dtype=np.float64)
-    out = np.zeros((task.horizon + 1, system.nx, system.nx))
-    out[0] = np.asarray(task.Sigma0, dtype=np.float64)
-    for k in range(task.horizon):
-        nxt = A @ out[k] @ A.T + step_noise
-        out[k + 1] = 0.5 * (nxt + nxt.T)
-    return out
+    # no channel in contact: the contact forces do not respond to the state
+    no_contact = np.zeros((task.horizon, system.nc), dtype=bool)
+    return propagate_covariance_along_modes(system, task, no_contact)
 
 
 def propagate_covariance_along_modes(
@@ -150,7 +145,8 @@ def propagate_covariance_along_modes(
     A, C, D, F = (np.asarray(getattr(nom, f), dtype=np.float64) for f in "ACDF")
     V = np.asarray(system.V, dtype=np.float64)
     step_noise = sigma_cl(system, task.lambda_u) + np.asarray(system.W, dtype=np.float64)
-    f_var = covariance_parts(system, task, mode="paper")["F lambda_u"]  # (N, nc)
+    # (N, nc), needed only where some channel is in contact
+    f_var = covariance_parts(system, task, mode="paper")["F lambda_u"] if z.any() else None
     out = np.zeros((N + 1, system.nx, system.nx))
     out[0] = np.asarray(task.Sigma0, dtype=np.float64)
     fallback: list[int] = []

@@ -1,6 +1,5 @@
 """`sdlcs_jax.testing.assert_violation_probability`: the pytest helper for users' own CI."""
 
-import math
 import re
 import tomllib
 from pathlib import Path
@@ -16,8 +15,10 @@ CHECKS = {c["plan"]: c for c in tomllib.loads((VERIFY / "checks.toml").read_text
 PASSING = "plans/sliding_box_miqpcc_d0.5.json"  # measured P ~ 0.03 against Delta = 0.5
 
 
-def _measured(entry) -> float:
-    return float(re.search(r"measured P = ([0-9.e-]+)", entry["note"]).group(1))
+def _noted_interval(entry) -> tuple[float, float]:
+    """The interval that checks.toml's note quotes (the check's own, at 3 significant digits)."""
+    m = re.search(r"P in \[([0-9.e-]+), ([0-9.e-]+)\]", entry["note"])
+    return float(m.group(1)), float(m.group(2))
 
 
 @pytest.fixture(scope="module")
@@ -30,9 +31,10 @@ def test_pass_returns_the_result(plan):
     result = assert_violation_probability(plan, max_samples=50_000)
     assert result.verdict == "PASS" and result.delta == plan.task.delta == 0.5
     assert result.samples <= 50_000 and result.probability == result.violations / result.samples
-    # the estimate agrees with the probability measured when checks.toml was written
-    p = _measured(CHECKS[PASSING])
-    assert abs(result.probability - p) < 5 * math.sqrt(p * (1 - p) / result.samples)
+    # the same samples and interval as when checks.toml was written (it decided at the first
+    # look then too, within the larger budget of the file)
+    assert result.ci == pytest.approx(_noted_interval(CHECKS[PASSING]), rel=5e-3)
+    assert result.ci[0] <= result.probability <= result.ci[1] < result.delta
     # a thin wrapper: the same decision as the sequential check it is built on
     ref = check(plan, max_samples=50_000, progress=False)
     assert (ref.verdict, ref.samples, ref.violations) == (
@@ -51,9 +53,10 @@ def test_fail_raises_with_a_helpful_message(plan):
     assert ref.verdict == "FAIL"
     assert message.startswith(
         "sliding_box (miqpcc): P(violation) <= 0.001 not shown at 95% confidence: verdict FAIL "
-        f"after {ref.samples:,} samples ({ref.violations:,} violations, estimate "
+        f"after {ref.samples:,} samples and {ref.looks} looks ({ref.violations:,} violations; "
+        f"P in [{ref.ci[0]:.4g}, {ref.ci[1]:.4g}]"
     )
-    assert f"estimate {ref.probability:.4g})" in message
+    assert ref.ci[0] > 0.001
 
 
 def test_inconclusive_raises_unless_allowed(plan):

@@ -334,9 +334,12 @@ def test_chunks_in_flight_do_not_change_the_counts():
     plan = terminal_plan(0.3)
     counts = []
     for lookahead in (0, 1, 3):
-        runner = _Runner(plan, 5, "all", None, 2048, lookahead=lookahead)
+        runner = _Runner(plan, 5, "all", None, 2048, (3072, 5120, 9000), lookahead=lookahead)
+        seen = []
         while runner.done < 9000:
-            runner.run_chunk(9000)
+            runner.run_chunk()
+            seen.append(runner.done)
+        assert {3072, 5120} <= set(seen)  # no chunk runs past a stop
         assert len(runner.pending) == 0 and runner.done == 9000
         counts.append(runner.counts)
     for c in counts[1:]:

@@ -28,8 +28,10 @@ from ._plan_io import load_plan as load_plan  # noqa: E402
 from ._plan_io import save_plan as save_plan  # noqa: E402
 from ._planning import make_plan as make_plan  # noqa: E402
 from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
-from ._probability import sequential_decision as sequential_decision  # noqa: E402
 from ._probability import wilson as wilson  # noqa: E402
+from ._sequential import SequentialTest as SequentialTest  # noqa: E402
+from ._sequential import look_schedule as look_schedule  # noqa: E402
+from ._sequential import sequential_decision as sequential_decision  # noqa: E402
 from ._simulate import Trajectory as Trajectory  # noqa: E402
 from ._simulate import contact_modes as contact_modes  # noqa: E402
 from ._simulate import simulate as simulate  # noqa: E402

@@ -6,7 +6,6 @@ import argparse
 import math
 import sys
 import textwrap
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 
@@ -30,9 +29,14 @@ Monte Carlo verification.
   systems  the benchmark systems and every value the paper leaves unstated
   paper-plans  (re)generate the stored plans of verify/plans at the paper's settings
 
-Exit status: 0 all good; 1 a plan FAILS (verify) or a verdict differs (check); 2 unusable
-input (a malformed plan file, an unknown system, a bad option).
+Exit status: 0 all good; 1 a plan FAILS (verify) or a decided verdict differs from the
+expected one (check), or planning failed (plan); 2 unusable input (a malformed plan or checks
+file, an unknown system, a bad option); 3 undecided: a plan is INCONCLUSIVE (verify) or a check
+spent its budget without deciding where a decision was expected (check), and nothing failed.
 """
+
+#: Exit statuses (see DESCRIPTION).
+EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_UNDECIDED = 0, 1, 2, 3
 
 
 class UsageError(Exception):
@@ -48,8 +52,7 @@ class _Parser(argparse.ArgumentParser):
 
 # --- option types: a bad value is a one-line usage error naming the option, exit status 2 ---
 
-MAX_SEED = 2**63 - 1  # jax.random.key takes a C long
-MAX_SAMPLES = 10**12
+from ._checks import MAX_SAMPLES, MAX_SEED  # noqa: E402  (one definition for CLI and files)
 
 
 def _number(what: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
@@ -176,7 +179,9 @@ def _parser() -> argparse.ArgumentParser:
         (Clopper-Pearson) interval, and the verdict: PASS if the interval lies below Delta,
         FAIL if above, INCONCLUSIVE otherwise; NO_DELTA for nominal, ERM and CCC plans,
         which promise no violation probability (test them with `sdlcs check` and a delta).
-        Exit status 1 if any plan FAILS.""",
+        Each plan draws its own random numbers, derived from --seed and the plan's content.
+        Exit status 1 if any plan FAILS, else 3 if any is INCONCLUSIVE (raise --samples),
+        else 0; 2 on unusable input.""",
     )
     ve.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
     ve.add_argument("--samples", type=_samples, default=100_000, help="rollouts per plan (1e5)")
@@ -209,10 +214,34 @@ def _parser() -> argparse.ArgumentParser:
         Each [[check]] entry names a plan (relative to the TOML file), the bound delta
         (default: the plan's Delta), confidence, max_samples, seed, events and the
         expected verdict (PASS, FAIL or INCONCLUSIVE). The anytime-valid sequential test
-        stops as soon as it decides; a decision is wrong with probability at most
-        1 - confidence. Exit status 1 if any verdict differs from the expected one.""",
+        looks at fixed sample counts (1024 * ceil(2^(j/4)), then max_samples) and stops as
+        soon as it decides; a decision is wrong with probability at most 1 - confidence.
+        Each row shows the samples and looks used and the confidence sequence's interval
+        at the stopping time (each end a one-sided bound at the confidence, valid although
+        the test stopped when it had decided).
+
+        Exit status: 0 every verdict as expected; 1 a decided verdict (PASS or FAIL) differs
+        from the expected one; 3 no contradiction, but an entry ran out of budget
+        (INCONCLUSIVE) where a decision was expected: raise its max_samples and re-run with
+        the same seed (that continues the same test, and keeps its guarantee). Do not
+        re-run with new seeds until it passes: each new seed is a new chance of a wrong
+        verdict, and the guarantee is void.""",
     )
     ch.add_argument("checks", help="path to checks.toml")
+    ch.add_argument(
+        "--familywise",
+        choices=("none", "bonferroni"),
+        default="none",
+        help="bonferroni: test each of the m entries at (1 - confidence) / m, so that the "
+        "probability of any wrong verdict in the file is at most 1 - confidence",
+    )
+    ch.add_argument(
+        "--json",
+        dest="json_out",
+        default=None,
+        metavar="OUT",
+        help="also write the results as JSON (format sdlcs-check/1)",
+    )
     ch.add_argument("--quiet", action="store_true", help="no progress bars")
 
     co = add(
@@ -296,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         }[args.command](args)
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_USAGE
 
 
 # --- helpers -------------------------------------------------------------------------------
@@ -464,7 +493,7 @@ def _result_record(path: Path, plan, report, seed: int) -> dict:
 def _cmd_verify(args) -> int:
     from . import __version__
     from ._plan_io import REPORT_FORMAT, write_json_atomic
-    from ._verify import FAIL, verify
+    from ._verify import FAIL, INCONCLUSIVE, verify
 
     files = _collect_plans(args.paths)
     plans = _load_all(files)  # everything validated before any work or output
@@ -505,94 +534,90 @@ def _cmd_verify(args) -> int:
                 "results": records,
             },
         )
-    return 1 if any(r["verdict"] == FAIL for r in records) else 0
-
-
-_CHECK_KEYS = {"plan", "delta", "confidence", "max_samples", "seed", "events", "expect", "note"}
-
-
-def _read_checks(path: Path) -> list[dict]:
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UsageError(f"{path}: not valid TOML: {exc}") from None
-    extra = set(data) - {"check"}
-    if extra:
-        raise UsageError(f"{path}: unknown top-level key(s) {sorted(extra)}; expected [[check]]")
-    checks = data.get("check")
-    if not isinstance(checks, list) or not checks:
-        raise UsageError(f"{path}: expected one or more [[check]] tables")
-    out = []
-    for i, c in enumerate(checks):
-        where = f"{path}: check[{i}]"
-        unknown = set(c) - _CHECK_KEYS
-        if unknown:
-            raise UsageError(f"{where}: unknown key(s) {sorted(unknown)}")
-        for key in ("plan", "expect"):
-            if key not in c:
-                raise UsageError(f"{where}: missing key {key!r}")
-        if c["expect"] not in ("PASS", "FAIL", "INCONCLUSIVE"):
-            raise UsageError(f"{where}.expect: expected PASS, FAIL or INCONCLUSIVE")
-        for key, lo, hi in (("max_samples", 1, MAX_SAMPLES), ("seed", 0, MAX_SEED)):
-            value = c.get(key, lo)
-            if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
-                raise UsageError(f"{where}.{key}: expected an integer in [{lo}, {hi}]")
-        for key in ("delta", "confidence"):
-            if key in c and not (isinstance(c[key], (int, float)) and 0 < c[key] < 1):
-                raise UsageError(f"{where}.{key}: expected a number in (0, 1)")
-        if c.get("events", "all") not in ("all", "terminal"):
-            raise UsageError(f"{where}.events: expected 'all' or 'terminal'")
-        out.append(c)
-    return out
+    if any(r["verdict"] == FAIL for r in records):
+        return EXIT_FAIL
+    return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
 
 
 def _cmd_check(args) -> int:
-    from ._verify import check, planned_delta
+    from . import __version__
+    from ._checks import ChecksFileError, family_error_bound, read_checks, run_checks
+    from ._plan_io import write_json_atomic
+    from ._verify import planned_delta
 
     path = Path(args.checks)
-    entries = _read_checks(path)
-    files = [path.parent / c["plan"] for c in entries]
-    for f in files:
-        if not f.is_file():
-            raise UsageError(f"{path}: plan {f} does not exist")
-    plans = _load_all(files)
-    for i, (entry, plan) in enumerate(zip(entries, plans, strict=True)):
-        if "delta" not in entry and planned_delta(plan) is None:
+    try:
+        specs = read_checks(path)
+    except ChecksFileError as exc:
+        raise UsageError(str(exc)) from None
+    for spec in specs:
+        if not spec.plan.is_file():
+            raise UsageError(f"{path}: plan {spec.plan} does not exist")
+    plans = _load_all([s.plan for s in specs])
+    for i, (spec, plan) in enumerate(zip(specs, plans, strict=True)):
+        if spec.delta is None and planned_delta(plan) is None:
             raise UsageError(
                 f"{path}: check[{i}]: a {plan.method!r} plan promises no violation "
                 "probability; give the bound to test as delta"
             )
-    rows, mismatches = [], 0
-    for entry, f, plan in zip(entries, files, plans, strict=True):
-        result = check(
-            plan,
-            entry.get("delta"),
-            confidence=entry.get("confidence", 0.95),
-            max_samples=entry.get("max_samples", 200_000),
-            seed=entry.get("seed", 0),
-            events=entry.get("events", "all"),
-            progress=_progress(args),
-        )
-        ok = result.verdict == entry["expect"]
-        mismatches += not ok
+    outcomes = run_checks(specs, plans, familywise=args.familywise, progress=_progress(args))
+    rows = []
+    for o in outcomes:
+        r = o.result
         rows.append(
             [
-                f.stem,
-                f"{result.delta:g}",
-                entry.get("events", "all"),
-                f"{result.samples:,}",
-                _fmt_p(result.probability),
-                result.verdict,
-                entry["expect"],
-                "ok" if ok else "MISMATCH",
+                o.spec.plan.stem,
+                f"{r.delta:g}",
+                r.events,
+                f"{r.samples:,}",
+                str(r.looks),
+                _fmt_p(r.probability),
+                f"[{_fmt_p(r.ci[0])}, {_fmt_p(r.ci[1])}]",
+                r.verdict,
+                o.spec.expect,
+                "ok" if o.as_expected else ("MISMATCH" if o.contradicts else "UNDECIDED"),
             ]
         )
-    header = ["plan", "delta", "events", "samples", "P(viol)", "verdict", "expected", ""]
+    header = [
+        "plan",
+        "delta",
+        "events",
+        "samples",
+        "looks",
+        "P(viol)",
+        "interval",
+        "verdict",
+        "expected",
+        "",
+    ]
     print(_table(rows, header))
-    print(f"\n{len(entries) - mismatches}/{len(entries)} checks as expected.")
-    return 1 if mismatches else 0
+    matched = sum(o.as_expected for o in outcomes)
+    contradictions = sum(o.contradicts for o in outcomes)
+    undecided = len(outcomes) - matched - contradictions
+    bound = family_error_bound(outcomes)
+    print(
+        f"\n{matched}/{len(outcomes)} checks as expected"
+        + (f", {contradictions} contradicted" if contradictions else "")
+        + (f", {undecided} undecided (raise max_samples, same seed)" if undecided else "")
+        + f". Interval: the confidence sequence at the stopping time. Family-wise "
+        f"({args.familywise}): P(any wrong verdict) <= {bound:.3g}."
+    )
+    if args.json_out:
+        _write(
+            write_json_atomic,
+            args.json_out,
+            {
+                "format": "sdlcs-check/1",
+                "sdlcs_version": __version__,
+                "checks": str(path),
+                "familywise": args.familywise,
+                "family_error_bound": bound,
+                "results": [o.to_dict() for o in outcomes],
+            },
+        )
+    if contradictions:
+        return EXIT_FAIL
+    return EXIT_UNDECIDED if undecided else EXIT_OK
 
 
 def _cmd_compare(args) -> int:

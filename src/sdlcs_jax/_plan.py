@@ -183,7 +183,8 @@ def plan_from_inputs(system: SDLCS, task: Task, u, *, solver: str = "none") -> P
     """A `Plan` for inputs you already have, so that `verify` can judge them.
 
     The planned x-bar, lambda and modes are the noise-free replay at the nominal parameters
-    (the reference simulator); Sigma_x and psi are zero (nothing was propagated).
+    (the reference simulator); Sigma_x[0] is the task's Sigma0 and the later Sigma_x and psi
+    are zero (nothing was propagated), so that the plan file is valid and loads back.
     """
     from ._simulate import simulate
 
@@ -198,7 +199,7 @@ def plan_from_inputs(system: SDLCS, task: Task, u, *, solver: str = "none") -> P
         x=traj.x,
         lam=traj.lam,
         z=traj.contact,
-        Sigma_x=np.zeros((N + 1, nx, nx)),
+        Sigma_x=np.concatenate([np.asarray(task.Sigma0)[None], np.zeros((N, nx, nx))]),
         psi=np.zeros((N, nc)),
         objective=float(
             sum(

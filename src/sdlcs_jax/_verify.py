@@ -23,14 +23,8 @@ import numpy as np
 
 from . import _rollout
 from ._plan import Plan
-from ._probability import (
-    FAIL,
-    INCONCLUSIVE,
-    PASS,
-    clopper_pearson,
-    sequential_decision,
-    wilson,
-)
+from ._probability import clopper_pearson, wilson
+from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
 from ._simulate import simulate
 
 #: Methods that plan no joint violation probability: the nominal plan is noise-free, ERM
@@ -75,9 +69,9 @@ class Report:
     confidence: float
     events: str
     planned_delta: float | None  # None: the plan's method promises no Delta (NO_DELTA)
-    per_constraint: dict[str, float]  # violated at any step where it applies
+    per_constraint: dict[str, float]  # counted constraints: violated at any step it applies
     per_step: np.ndarray  # (N+1,) a counted constraint violated at step k
-    per_constraint_step: np.ndarray  # (L, N+1)
+    per_constraint_step: np.ndarray  # (counted constraints, N+1), rows as `per_constraint`
     lcp_failures: int  # samples with at least one failed LCP (counted as violations)
     failed_solves: int  # failed LCPs in all
     mode_agreement: float  # samples whose realised modes equal the plan's z at every step
@@ -143,7 +137,12 @@ class Report:
 
 @dataclasses.dataclass(frozen=True)
 class CheckResult:
-    """Outcome of the sequential test of $P(\\text{violation}) \\le \\Delta$."""
+    r"""Outcome of the sequential test of $P(\text{violation}) \le \Delta$.
+
+    `ci` is the confidence sequence's interval at the stopping time (`SequentialTest.interval`):
+    each end is a one-sided bound at `confidence`, valid although the test stopped when it had
+    decided; `probability` is k/n at that time, which the stopping biases away from `delta`.
+    """
 
     verdict: str  # PASS, FAIL or INCONCLUSIVE (budget spent without a decision)
     delta: float
@@ -151,13 +150,19 @@ class CheckResult:
     samples: int
     violations: int
     probability: float
+    ci: tuple[float, float]
+    looks: int  # looks taken, at the sample counts of `look_schedule(budget)`
     log_evidence: float
     threshold: float
     budget: int
+    seed: int
+    events: str
     wall_s: float
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        out = dataclasses.asdict(self)
+        out["ci"] = list(self.ci)
+        return out
 
 
 def _digest(*arrays) -> str:
@@ -167,6 +172,35 @@ def _digest(*arrays) -> str:
         h.update(str((a.dtype, a.shape)).encode())
         h.update(a.tobytes())
     return h.hexdigest()
+
+
+def sample_key(plan: Plan, seed: int):
+    """The random key of `plan`'s samples: the seed folded with a digest of the plan's content.
+
+    Two plans never share random numbers by accident (their errors are independent), and a plan
+    gets the same numbers for the same seed wherever it is verified (in any process: the digest
+    is of values, never of object identities). It covers what the samples depend on: the
+    system's name, parameters, their spread and nominal matrices, the noise, the task's start,
+    constraints and horizon, the inputs and the planned modes.
+    """
+    s, t = plan.system, plan.task
+    G, b, _, active = t.constraint_arrays()
+    nominal = s.nominal.as_dict()
+    digest = _digest(
+        np.frombuffer(repr((s.name, s.param_items, s.std_items)).encode(), dtype=np.uint8),
+        *(nominal[f] for f in sorted(nominal)),
+        s.W,
+        s.V,
+        t.x0,
+        t.Sigma0,
+        G,
+        b,
+        active,
+        np.float64(t.epsilon),
+        plan.u,
+        plan.z,
+    )
+    return jax.random.fold_in(jax.random.key(int(seed)), int(digest[:8], 16))
 
 
 def _structure_key(plan: Plan, events: str, solver, count: bool) -> tuple:
@@ -238,17 +272,20 @@ def _blocks_per_device(chunk_size: int | None) -> int:
 class _Runner:
     """Streams chunks of samples for one plan and accumulates the counts (exact integers).
 
-    Dispatch is asynchronous: while the counts of one chunk are read back, the next
-    `lookahead` chunks are already running, so the devices do not idle between chunks. The
-    counts are taken in chunk order, so the numbers do not depend on the lookahead; a stopped
-    sequential check discards the chunks still in flight.
+    `stops` are the sample counts at which the caller reads the counts (the looks of the
+    sequential check; for `verify`, the sample count alone): no chunk runs past a stop, so the
+    counts at a stop are those of exactly its first samples, whatever the chunk size or the
+    device count. Dispatch is asynchronous: while the counts of one chunk are read back, the next
+    `lookahead` chunks are already running. The counts are taken in chunk order, so the numbers
+    do not depend on the lookahead; a stopped sequential check discards the chunks in flight.
     """
 
-    def __init__(self, plan, seed, events, solver, chunk_size, count=False, lookahead=1):
+    def __init__(self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1):
         self.entry = _compiled(plan, events, solver, count, _blocks_per_device(chunk_size))
         self.spec = self.entry["spec"]
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
-        self.key = jax.random.key(seed)
+        self.key = sample_key(plan, seed)
+        self.stops = tuple(int(n) for n in stops)
         self.lookahead = lookahead
         self.next_block = 0
         self.pending: collections.deque = collections.deque()
@@ -257,10 +294,16 @@ class _Runner:
         self.sampling_s = 0.0  # wall time since the first compiled chunk started
         self._t_start: float | None = None
 
-    def _dispatch(self, n_total: int) -> None:
+    def _next_stop(self) -> int | None:
+        for n in self.stops:
+            if self.next_block * _rollout.BLOCK < n:
+                return n
+        return None
+
+    def _dispatch(self, stop: int) -> None:
         import jax.numpy as jnp
 
-        args = (self.key, jnp.int32(self.next_block), self.dyn, jnp.int32(n_total))
+        args = (self.key, jnp.int32(self.next_block), self.dyn, jnp.int32(stop))
         if self.entry["compiled"] is None:
             t = time.perf_counter()
             self.entry["compiled"] = self.entry["run"].lower(*args).compile()
@@ -268,12 +311,13 @@ class _Runner:
         if self._t_start is None:
             self._t_start = time.perf_counter()
         self.pending.append(self.entry["compiled"](*args))
-        self.next_block += self.entry["blocks"]
+        last = -(-stop // _rollout.BLOCK)  # the chunk counts no sample at or past `stop`
+        self.next_block = min(self.next_block + self.entry["blocks"], last)
 
-    def run_chunk(self, n_total: int) -> None:
-        """Add the next chunk's counts (of the samples below `n_total`)."""
-        while len(self.pending) <= self.lookahead and self.next_block * _rollout.BLOCK < n_total:
-            self._dispatch(n_total)
+    def run_chunk(self) -> None:
+        """Add the next chunk's counts."""
+        while len(self.pending) <= self.lookahead and (stop := self._next_stop()) is not None:
+            self._dispatch(stop)
         out = {k: np.asarray(v, dtype=np.int64) for k, v in self.pending.popleft().items()}
         self.sampling_s = time.perf_counter() - self._t_start
         self.counts = out if self.counts is None else {k: self.counts[k] + out[k] for k in out}
@@ -321,11 +365,11 @@ def verify(
     """
     _validate(samples, confidence, events)
     t0 = time.perf_counter()
-    runner = _Runner(plan, seed, events, solver, chunk_size, count_solutions)
+    runner = _Runner(plan, seed, events, solver, chunk_size, (samples,), count_solutions)
     spec = runner.spec
     bar = _Progress(samples, f"verify {plan.system.name}", progress)
     while runner.done < samples:
-        runner.run_chunk(samples)
+        runner.run_chunk()
         bar.update(runner.done)
     bar.close()
     c = runner.counts
@@ -360,10 +404,13 @@ def verify(
         planned_delta=planned_delta(plan),
         per_constraint={
             name: float(v) / n
-            for name, v in zip(plan.task.constraint_names, c["per_constraint"], strict=True)
+            for name, v, counted in zip(
+                plan.task.constraint_names, c["per_constraint"], spec.events, strict=True
+            )
+            if counted
         },
         per_step=c["per_step"] / n,
-        per_constraint_step=c["per_constraint_step"].T / n,
+        per_constraint_step=c["per_constraint_step"].T[spec.events] / n,
         lcp_failures=int(c["lcp_failures"]),
         failed_solves=int(c["failed_solves"]),
         mode_agreement=float(c["mode_agree"]) / n,
@@ -423,7 +470,7 @@ def trajectories(plan: Plan, samples: int = 1000, seed: int = 0, *, solver=None)
         `events="all"`.
     """
     _validate(samples, 0.5, "all")
-    runner = _Runner(plan, seed, "all", solver, None)
+    runner = _Runner(plan, seed, "all", solver, None, (samples,))
     parts: dict[str, list] = {"x": [], "lam": [], "y": [], "violated": []}
     block = 0
     while sum(p.shape[0] for p in parts["x"]) < samples:
@@ -450,11 +497,16 @@ def check(
 ) -> CheckResult:
     r"""Sequentially test $P(\text{violation}) \le \Delta$; stop as soon as it is decided.
 
-    After every chunk the anytime-valid beta-binomial confidence sequence (see
-    `sdlcs_jax._probability`) is consulted: PASS when it lies below `delta`, FAIL when above.
-    Guarantee: whatever the true probability, a PASS or FAIL verdict is wrong with probability
-    at most `1 - confidence`, although the test looks after every chunk. If `max_samples` are
-    spent first, the verdict is INCONCLUSIVE (the truth is close to `delta`).
+    The test (`sdlcs_jax.SequentialTest`, whose docstring proves the guarantee) is a pair of
+    one-sided beta-mixture confidence sequences, consulted at the sample counts of
+    `look_schedule(max_samples)`: about 19 % apart, then `max_samples`. PASS when the upper
+    bound falls below `delta`, FAIL when the lower bound rises above it. Guarantee: whatever
+    the true probability, a PASS or FAIL verdict is wrong with probability at most
+    `1 - confidence`, at any budget. The samples, the counts and the verdict depend only on the
+    plan, the seed and these settings, never on the device count or the chunk size. If
+    `max_samples` are spent first, the verdict is INCONCLUSIVE (the truth is close to `delta`):
+    re-running with the same seed and a larger budget continues the same test (valid);
+    re-running with new seeds until a PASS appears voids the guarantee.
 
     Arguments:
         plan: the plan to test.
@@ -462,7 +514,12 @@ def check(
             methods in `UNPROMISED_METHODS`).
         confidence: 1 - the error probability of a decision.
         max_samples: the sample budget.
-        seed, events, chunk_size, solver, progress: as for `verify`.
+        seed, events, chunk_size, solver, progress: as for `verify` (the same seed gives the
+            same samples as `verify`: a check's samples are the first of verify's).
+
+    Returns:
+        A `CheckResult` with the verdict, the interval at the stopping time, the looks taken
+        and the samples used.
     """
     if delta is None:
         delta = planned_delta(plan)
@@ -471,20 +528,25 @@ def check(
                 f"delta: a {plan.method!r} plan promises no violation probability; "
                 "pass the bound to test, e.g. delta=0.1"
             )
+    if isinstance(delta, bool) or not isinstance(delta, (int, float, np.floating)):
+        raise ValueError(f"delta: expected a probability in (0, 1), got {delta!r}")
     delta = float(delta)
     if not (0 < delta < 1):
         raise ValueError(f"delta: expected a probability in (0, 1), got {delta!r}")
     _validate(max_samples, confidence, events)
+    test = SequentialTest(delta, confidence)
+    looks = look_schedule(int(max_samples))
     t0 = time.perf_counter()
-    runner = _Runner(plan, seed, events, solver, chunk_size, count=False)
+    runner = _Runner(plan, seed, events, solver, chunk_size, looks, count=False)
     bar = _Progress(max_samples, f"check {plan.system.name}", progress)
-    decision = None
-    while runner.done < max_samples:
-        runner.run_chunk(max_samples)
+    decision, taken = None, 0
+    while taken < len(looks):
+        runner.run_chunk()
         bar.update(runner.done)
-        decision = sequential_decision(
-            int(runner.counts["violations"]), runner.done, delta, confidence
-        )
+        if runner.done != looks[taken]:
+            continue
+        taken += 1
+        decision = test.decide(int(runner.counts["violations"]), runner.done)
         if decision.verdict != INCONCLUSIVE:
             break
     bar.close()
@@ -496,9 +558,13 @@ def check(
         samples=n,
         violations=k,
         probability=k / n,
+        ci=test.interval(k, n),
+        looks=taken,
         log_evidence=decision.log_evidence,
         threshold=decision.threshold,
-        budget=max_samples,
+        budget=int(max_samples),
+        seed=int(seed),
+        events=events,
         wall_s=time.perf_counter() - t0,
     )
 
@@ -510,6 +576,7 @@ __all__ = [
     "check",
     "trajectories",
     "planned_delta",
+    "sample_key",
     "PASS",
     "FAIL",
     "NO_DELTA",

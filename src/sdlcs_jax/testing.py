@@ -51,5 +51,6 @@ def assert_violation_probability(
     raise AssertionError(
         f"{plan.system.name} ({plan.method}): P(violation) <= {result.delta:g} not shown at "
         f"{confidence:.0%} confidence: verdict {result.verdict} after {result.samples:,} samples "
-        f"({result.violations:,} violations, estimate {result.probability:.4g})"
+        f"and {result.looks} looks ({result.violations:,} violations; P in "
+        f"[{result.ci[0]:.4g}, {result.ci[1]:.4g}], the confidence sequence at the stop)"
     )

@@ -102,14 +102,14 @@ def profile(plan, blocks: int = 200) -> dict:
 
     def rng_only(ids):
         def one(b):
-            return sum(jnp.sum(a) for a in _rollout._draw(spec, key, b, lanes, 1.0))
+            return sum(jnp.sum(a) for a in _rollout._draw(spec, key, b))
 
         return jnp.sum(lax.map(one, ids))
 
     def full(ids):
         def one(b):
-            out = _rollout._block(spec, key, b, dyn, jnp.int32(2**31 - 1), 1.0, lanes, False)
-            return out["violations"]
+            out = _rollout._block(spec, key, b, dyn, jnp.int32(2**31 - 1), record=False)
+            return out.violations
 
         return jnp.sum(lax.map(one, ids))
 

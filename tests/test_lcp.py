@@ -719,3 +719,32 @@ def test_argument_errors():
         lcp.Lemke(max_steps=0)
     with pytest.raises(ValueError, match="chunk_size"):
         lcp.solve_lcp_batch(jnp.eye(2), jnp.ones((2, 3)), lcp.Lemke(), chunk_size=0)
+
+
+@pytest.mark.parametrize(
+    "solver, claims, set_name",
+    [
+        (lcp.Diagonal(), True, "cartpole"),
+        (lcp.Enumeration(count=True), True, "box"),
+        (lcp.Enumeration(), False, "p_matrix_2"),
+        (lcp.Lemke(), False, "p_matrix_2"),
+        (lcp.PGS(), False, "spd_dominant_3"),
+        (lcp.Auto(count=True).select(np.diag([0.1, 0.1])), True, "cartpole"),
+        (lcp.Auto().select(np.asarray(SETS["box"][0][0])), False, "box"),
+    ],
+)
+def test_counts_solutions_is_what_the_stats_say(solver, claims, set_name):
+    """`counts_solutions` (what the verifier uses to report or withhold the multiple-solution
+    count) agrees with the stats: a counting solver never answers -1 on a solved problem, a
+    non-counting one always does. Catches: a solver that claims to count and does not."""
+    assert solver.counts_solutions is claims
+    F, q = stack(SETS[set_name])
+    sol = lcp.solve_lcp_batch(F, q, solver)
+    num = np.asarray(sol.stats["num_solutions"])
+    ok = np.asarray(sol.result == RESULTS.successful)
+    assert ok.any()
+    assert np.all(num[ok] >= 1) if claims else np.all(num == -1)
+
+
+def test_auto_does_not_claim_to_count_before_it_sees_F():
+    assert lcp.Auto(count=True).counts_solutions is False

@@ -343,8 +343,8 @@ def test_chunks_in_flight_do_not_change_the_counts():
         assert len(runner.pending) == 0 and runner.done == 9000
         counts.append(runner.counts)
     for c in counts[1:]:
-        assert all(np.array_equal(c[k], counts[0][k]) for k in c)
-    assert int(counts[0]["violations"]) == verify(plan, 9000, seed=5).violations
+        assert all(np.array_equal(a, b) for a, b in zip(c, counts[0], strict=True))
+    assert int(counts[0].violations) == verify(plan, 9000, seed=5).violations
 
 
 def test_unpromised_plans_have_no_planned_delta():

@@ -20,7 +20,9 @@ exact); otherwise every entry is used per sample.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable, Mapping
 from functools import partial
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -30,10 +32,11 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from . import lcp
-from ._lcs import _LCS_FIELDS, SDLCS, psd_factor
+from ._lcs import _LCS_FIELDS, LCS, SDLCS, psd_factor
 from ._normal import normal
 from ._simulate import contact_modes
 from ._task import Task
+from ._types import Array
 
 #: Samples per random-number block (part of the meaning of a seed; do not change lightly).
 BLOCK = 1024
@@ -47,9 +50,9 @@ class RolloutSpec:
     nu: int
     nc: int
     horizon: int
-    const: dict  # field -> numpy nominal matrix
-    varying: dict  # field -> tuple of index tuples that vary per sample
-    model: object
+    const: dict[str, np.ndarray]  # field -> nominal matrix
+    varying: dict[str, tuple[tuple[int, ...], ...]]  # field -> entries that vary per sample
+    model: Callable[[Mapping[str, Any]], LCS]
     unc_names: tuple
     unc_mean: np.ndarray
     unc_std: np.ndarray
@@ -60,7 +63,7 @@ class RolloutSpec:
     active: np.ndarray  # (L, N+1) bool
     events: np.ndarray  # (L,) bool: which constraints count towards a violation
     epsilon: float
-    solver: object
+    solver: lcp.AbstractLCPSolver
 
     @property
     def normals_per_sample(self) -> int:
@@ -214,10 +217,10 @@ def _vector(spec, mats, field: str, like) -> list:
 # --- one block ------------------------------------------------------------------------------
 
 
-def _draw(spec: RolloutSpec, key, block, lanes: int, noise_scale):
+def _draw(spec: RolloutSpec, key, block):
     """All normals of a block, split into parameters, x0, w and v (sample axis last)."""
-    R = spec.normals_per_sample
-    n = normal(jax.random.fold_in(key, block), (R, lanes)) * noise_scale
+    R, lanes = spec.normals_per_sample, BLOCK
+    n = normal(jax.random.fold_in(key, block), (R, lanes))
     nu_, r0 = len(spec.unc_names), spec.L0.shape[1]
     rw, rv, N = spec.Lw.shape[1], spec.Lv.shape[1], spec.horizon
     theta = n[:nu_]
@@ -237,9 +240,31 @@ def plan_arrays(task: Task, u, z) -> dict:
     }
 
 
-def _block(spec: RolloutSpec, key, block, dyn, n_total, noise_scale, lanes: int, record: bool):
-    """Roll out one block of samples; returns counts (and the trajectories when `record`)."""
-    theta_n, e0, w_n, v_n = _draw(spec, key, block, lanes, noise_scale)
+class Counts(NamedTuple):
+    """Integer counts over the valid samples of a block, a chunk or a whole run.
+
+    A pytree (sums over blocks and devices are `jax.tree.map`s); `plus` adds two of them.
+    """
+
+    valid: Array  # () samples counted
+    violations: Array  # () samples violating a counted constraint, or with a failed LCP
+    lcp_failures: Array  # () samples with at least one failed LCP
+    failed_solves: Array  # () failed LCPs in all
+    mode_agree: Array  # () samples whose realised modes equal the plan's at every step
+    mode_agree_channel: Array  # (nc,) the same, per contact channel
+    multi_solution: Array  # () LCPs with more than one solution (where the solver counts)
+    per_constraint: Array  # (L,) samples violating constraint l at some step
+    per_step: Array  # (N+1,) samples violating a counted constraint at step k
+    per_constraint_step: Array  # (N+1, L)
+
+    def plus(self, other: Counts) -> Counts:
+        return jax.tree.map(lambda a, b: a + b, self, other)
+
+
+def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
+    """Roll out one block of samples; returns `Counts` (and the trajectories when `record`)."""
+    lanes = BLOCK
+    theta_n, e0, w_n, v_n = _draw(spec, key, block)
     ones = jnp.ones((lanes,), dtype=jnp.float64)
     params = {
         name: spec.unc_mean[j] + spec.unc_std[j] * theta_n[j]
@@ -288,12 +313,11 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, noise_scale, lanes: int,
         for i in range(spec.nx):
             xi = _add(_add(_add(_add(Ax[i], Bu[i] if Bu else None), Cl[i]), g[i]), noise[i])
             x_next.append(xi + 0 * ones if xi is not None else 0 * ones)
-        ok = _is_success(sol)
+        ok = sol.result == lcp.RESULTS.successful
         contact = contact_modes(sol.y, spec.epsilon)  # (nc, S)
         agree = agree & (contact == zk[:, None])  # (nc, S)
-        num = sol.stats.get("num_solutions") if isinstance(sol.stats, dict) else None
-        if num is not None:
-            multi = multi + jnp.sum((num > 1) & valid, dtype=jnp.int32)
+        # -1 ("cannot tell") never counts; `Report` says None unless the solver counts
+        multi = multi + jnp.sum((sol.stats["num_solutions"] > 1) & valid, dtype=jnp.int32)
         out = (jnp.sum(bad & valid[None], axis=1), _event_any(spec, bad) & valid, ~ok & valid)
         if record:
             out = out + (jnp.stack(xk), sol.lam, sol.y)
@@ -316,18 +340,18 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, noise_scale, lanes: int,
     step_any = jnp.concatenate([outs[1], (_event_any(spec, bad_N) & valid)[None]], axis=0)
     events = jnp.asarray(spec.events)
     joint = (jnp.any(any_l & events[:, None], axis=0) | failed) & valid
-    counts = {
-        "valid": jnp.sum(valid),
-        "violations": jnp.sum(joint),
-        "lcp_failures": jnp.sum(failed & valid),
-        "failed_solves": jnp.sum(outs[2]),
-        "mode_agree": jnp.sum(jnp.all(agree, axis=0) & valid),
-        "mode_agree_channel": jnp.sum(agree & valid[None], axis=1),
-        "multi_solution": multi,
-        "per_constraint": jnp.sum(any_l & valid[None], axis=1),
-        "per_step": jnp.sum(step_any, axis=1),
-        "per_constraint_step": per_cs,
-    }
+    counts = Counts(
+        valid=jnp.sum(valid),
+        violations=jnp.sum(joint),
+        lcp_failures=jnp.sum(failed & valid),
+        failed_solves=jnp.sum(outs[2]),
+        mode_agree=jnp.sum(jnp.all(agree, axis=0) & valid),
+        mode_agree_channel=jnp.sum(agree & valid[None], axis=1),
+        multi_solution=multi,
+        per_constraint=jnp.sum(any_l & valid[None], axis=1),
+        per_step=jnp.sum(step_any, axis=1),
+        per_constraint_step=per_cs,
+    )
     if not record:
         return counts
     X = jnp.concatenate([outs[3], jnp.stack(xN)[None]], axis=0)  # (N+1, nx, S)
@@ -336,12 +360,6 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, noise_scale, lanes: int,
 
 def _event_any(spec, bad):
     return jnp.any(bad & jnp.asarray(spec.events)[:, None], axis=0)
-
-
-def _is_success(sol):
-    result = sol.result
-    value = getattr(result, "_value", result)
-    return value == 0
 
 
 def _lcp_matrix(spec: RolloutSpec, mats):
@@ -370,13 +388,13 @@ def _mesh() -> Mesh:
 
 
 def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
-    """A jitted `(key, first_block, dyn, n_total) -> summed counts` over one chunk of blocks."""
+    """A jitted `(key, first_block, dyn, n_total) -> Counts` summed over one chunk of blocks."""
     mesh = _mesh()
     ndev = mesh.devices.size
 
     def per_device(block_ids, key, dyn, n_total):
         def work(bid):
-            return _block(spec, key, bid, dyn, n_total, 1.0, BLOCK, record=False)
+            return _block(spec, key, bid, dyn, n_total, record=False)
 
         def one(bid):
             # Blocks wholly past the last sample (the tail of the last chunk) are skipped.
@@ -384,7 +402,7 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
             return lax.cond(bid * BLOCK < n_total, work, lambda _: empty, bid)
 
         counts = lax.map(one, block_ids)
-        return {k: jnp.sum(v, axis=0)[None] for k, v in counts.items()}
+        return jax.tree.map(lambda v: jnp.sum(v, axis=0)[None], counts)
 
     sharded = jax.shard_map(
         per_device,
@@ -398,7 +416,7 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
     def run(key, first_block, dyn, n_total):
         ids = first_block + jnp.arange(ndev * blocks_per_device, dtype=jnp.int32)
         counts = sharded(ids, key, dyn, n_total)
-        return {k: jnp.sum(v, axis=0) for k, v in counts.items()}
+        return jax.tree.map(lambda v: jnp.sum(v, axis=0), counts)
 
     return run, ndev * blocks_per_device
 
@@ -406,4 +424,4 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
 @partial(jax.jit, static_argnums=0)
 def record_block(spec: RolloutSpec, key, block, dyn):
     """Trajectories of one block: `(counts, (x (N+1,nx,S), lam (N,nc,S), y, joint (S,)))`."""
-    return _block(spec, key, block, dyn, jnp.int32(2**31 - 1), 1.0, BLOCK, record=True)
+    return _block(spec, key, block, dyn, jnp.int32(2**31 - 1), record=True)

@@ -46,7 +46,18 @@ def planned_delta(plan: Plan) -> float | None:
 #: one call in flight ahead: 2.0 / 2.27 / 2.37 M rollouts/s at 16 / 32 / 64 blocks.
 DEFAULT_BLOCKS_PER_CALL = 32
 
-_COMPILED: dict = {}
+
+@dataclasses.dataclass(eq=False)
+class _CompiledRunner:
+    """The spec and the chunk runner of one plan structure; `executable` once compiled."""
+
+    spec: _rollout.RolloutSpec
+    run: Any  # jitted (key, first_block, dyn, n_total) -> Counts
+    blocks: int  # blocks per call, over all devices
+    executable: Any = None
+
+
+_COMPILED: dict[tuple, _CompiledRunner] = {}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,13 +230,15 @@ def _structure_key(plan: Plan, events: str, solver, count: bool) -> tuple:
     )
 
 
-def _compiled(plan: Plan, events: str, solver, count: bool, blocks_per_device: int):
+def _compiled(
+    plan: Plan, events: str, solver, count: bool, blocks_per_device: int
+) -> _CompiledRunner:
     """Spec, replay and chunk runner for this plan's structure (cached across plans)."""
     key = _structure_key(plan, events, solver, count) + (blocks_per_device,)
     if key not in _COMPILED:
         spec = _rollout.make_spec(plan.system, plan.task, events, solver, count=count)
         run, blocks = _rollout.chunk_counter(spec, blocks_per_device)
-        _COMPILED[key] = {"spec": spec, "run": run, "blocks": blocks, "compiled": None}
+        _COMPILED[key] = _CompiledRunner(spec, run, blocks)
     return _COMPILED[key]
 
 
@@ -282,14 +295,14 @@ class _Runner:
 
     def __init__(self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1):
         self.entry = _compiled(plan, events, solver, count, _blocks_per_device(chunk_size))
-        self.spec = self.entry["spec"]
+        self.spec = self.entry.spec
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
         self.key = sample_key(plan, seed)
         self.stops = tuple(int(n) for n in stops)
         self.lookahead = lookahead
         self.next_block = 0
         self.pending: collections.deque = collections.deque()
-        self.counts: dict[str, np.ndarray] | None = None
+        self.counts: _rollout.Counts | None = None
         self.compile_s = 0.0
         self.sampling_s = 0.0  # wall time since the first compiled chunk started
         self._t_start: float | None = None
@@ -304,27 +317,27 @@ class _Runner:
         import jax.numpy as jnp
 
         args = (self.key, jnp.int32(self.next_block), self.dyn, jnp.int32(stop))
-        if self.entry["compiled"] is None:
+        if self.entry.executable is None:
             t = time.perf_counter()
-            self.entry["compiled"] = self.entry["run"].lower(*args).compile()
+            self.entry.executable = self.entry.run.lower(*args).compile()
             self.compile_s = time.perf_counter() - t
         if self._t_start is None:
             self._t_start = time.perf_counter()
-        self.pending.append(self.entry["compiled"](*args))
+        self.pending.append(self.entry.executable(*args))
         last = -(-stop // _rollout.BLOCK)  # the chunk counts no sample at or past `stop`
-        self.next_block = min(self.next_block + self.entry["blocks"], last)
+        self.next_block = min(self.next_block + self.entry.blocks, last)
 
     def run_chunk(self) -> None:
         """Add the next chunk's counts."""
         while len(self.pending) <= self.lookahead and (stop := self._next_stop()) is not None:
             self._dispatch(stop)
-        out = {k: np.asarray(v, dtype=np.int64) for k, v in self.pending.popleft().items()}
+        out = jax.tree.map(lambda v: np.asarray(v, dtype=np.int64), self.pending.popleft())
         self.sampling_s = time.perf_counter() - self._t_start
-        self.counts = out if self.counts is None else {k: self.counts[k] + out[k] for k in out}
+        self.counts = out if self.counts is None else self.counts.plus(out)
 
     @property
     def done(self) -> int:
-        return int(self.counts["valid"]) if self.counts is not None else 0
+        return int(self.counts.valid) if self.counts is not None else 0
 
 
 def verify(
@@ -373,7 +386,7 @@ def verify(
         bar.update(runner.done)
     bar.close()
     c = runner.counts
-    n, k = int(c["valid"]), int(c["violations"])
+    n, k = int(c.valid), int(c.violations)
     assert n == samples, (n, samples)
     # Throughput of the sampling itself: samples over the wall time from the start of the
     # first compiled chunk to the last chunk's counts (no compilation, no set-up, no replay;
@@ -392,7 +405,7 @@ def verify(
             )
             for lvl in band_levels
         }
-    multi = int(c["multi_solution"])
+    multi = int(c.multi_solution)
     return Report(
         samples=n,
         violations=k,
@@ -405,20 +418,20 @@ def verify(
         per_constraint={
             name: float(v) / n
             for name, v, counted in zip(
-                plan.task.constraint_names, c["per_constraint"], spec.events, strict=True
+                plan.task.constraint_names, c.per_constraint, spec.events, strict=True
             )
             if counted
         },
-        per_step=c["per_step"] / n,
-        per_constraint_step=c["per_constraint_step"].T[spec.events] / n,
-        lcp_failures=int(c["lcp_failures"]),
-        failed_solves=int(c["failed_solves"]),
-        mode_agreement=float(c["mode_agree"]) / n,
+        per_step=c.per_step / n,
+        per_constraint_step=c.per_constraint_step.T[spec.events] / n,
+        lcp_failures=int(c.lcp_failures),
+        failed_solves=int(c.failed_solves),
+        mode_agreement=float(c.mode_agree) / n,
         mode_agreement_per_channel={
             name: float(v) / n
-            for name, v in zip(plan.system.contact_names, c["mode_agree_channel"], strict=True)
+            for name, v in zip(plan.system.contact_names, c.mode_agree_channel, strict=True)
         },
-        multiple_solution_lcps=multi if _counts_solutions(spec.solver) else None,
+        multiple_solution_lcps=multi if spec.solver.counts_solutions else None,
         replay_max_dev=float(dev.max()),
         replay_dev=dev,
         replay_violates=replay_violates,
@@ -440,15 +453,6 @@ def _replay(plan: Plan, events: np.ndarray) -> tuple[bool, np.ndarray]:
     G, b, _, active = plan.task.constraint_arrays()
     bad = ~(traj.x @ G.T <= b).T & active  # (L, N+1); NaN counts as a violation
     return bool(np.any(bad[events]) or not traj.ok), traj.x
-
-
-def _counts_solutions(solver) -> bool:
-    """Whether the solver tells how many solutions each LCP has."""
-    from . import lcp
-
-    if isinstance(solver, lcp.BlockTriangular):
-        return all(_counts_solutions(s) for s in solver.solvers)
-    return isinstance(solver, lcp.Diagonal) or bool(getattr(solver, "count", False))
 
 
 def _collect(spec, runner, keep: int) -> np.ndarray:
@@ -546,11 +550,11 @@ def check(
         if runner.done != looks[taken]:
             continue
         taken += 1
-        decision = test.decide(int(runner.counts["violations"]), runner.done)
+        decision = test.decide(int(runner.counts.violations), runner.done)
         if decision.verdict != INCONCLUSIVE:
             break
     bar.close()
-    n, k = runner.done, int(runner.counts["violations"])
+    n, k = runner.done, int(runner.counts.violations)
     return CheckResult(
         verdict=decision.verdict,
         delta=delta,

@@ -125,6 +125,11 @@ class Auto(AbstractLCPSolver):
             return self.default(F.shape[0])
         return self.select(F)
 
+    @property
+    def counts_solutions(self) -> bool:
+        # unknown before F is seen: whether it resolves to a counting solver depends on n and F
+        return False
+
     def init(self, F: Float[Array, " n n *batch"]) -> Any:
         solver = self.resolve(F)
         return solver, solver.init(F)

@@ -102,6 +102,10 @@ class BlockTriangular(AbstractLCPSolver):
         sizes = [s for s in sizes if s is not None]
         return min(sizes) if sizes else None
 
+    @property
+    def counts_solutions(self) -> bool:
+        return all(s.counts_solutions for s in self.solvers)
+
     def init(self, F: Float[Array, " n n *batch"]) -> Any:
         states, couplings = [], []
         earlier: tuple[int, ...] = ()

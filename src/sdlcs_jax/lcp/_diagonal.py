@@ -26,6 +26,10 @@ class Diagonal(AbstractLCPSolver):
     def chunk_size(self, n: int) -> int | None:
         return self.chunk
 
+    @property
+    def counts_solutions(self) -> bool:
+        return True  # a positive diagonal has exactly one solution
+
     def init(self, F: Float[Array, " n n *batch"]) -> dict[str, Any]:
         n = F.shape[0]
         d = jnp.stack([F[i, i] for i in range(n)])

@@ -227,6 +227,10 @@ class Enumeration(AbstractLCPSolver):
             raise ValueError(f"Enumeration.zeros: entries {sorted(bad)} outside a {n}x{n} F")
         return _plan(n, zeros)
 
+    @property
+    def counts_solutions(self) -> bool:
+        return self.count
+
     def init(self, F: Float[Array, " n n *batch"]) -> dict[str, Any]:
         n = F.shape[0]
         plan = self._plan(n)

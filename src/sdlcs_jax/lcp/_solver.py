@@ -40,6 +40,12 @@ class AbstractLCPSolver(eqx.Module):
     def compute(self, state: Any, q: Float[Array, " n *batch"]) -> Solution:
         """Solve for `q`, elementwise over the batch, given `state = init(F)`."""
 
+    @property
+    def counts_solutions(self) -> bool:
+        """Whether `stats["num_solutions"]` is a true count (or a proof of uniqueness) rather
+        than -1, "cannot tell"."""
+        return False
+
     def chunk_size(self, n: int) -> int | None:
         """Lanes per chunk that `solve_lcp_batch` uses for problems of size `n` (None: one
         chunk)."""

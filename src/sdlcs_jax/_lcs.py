@@ -22,13 +22,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _fields
+from ._fields import check_covariance, shape_error
 from ._types import Array, Float
 
-_LCS_FIELDS = ("A", "B", "C", "g", "D", "E", "F", "h")
-
-
-def _shape_error(owner: str, field: str, expected: tuple[int, ...], got: tuple[int, ...]) -> str:
-    return f"{owner}.{field}: expected shape {expected}, got {got}"
+#: The matrices of an LCS, in the constructor's order.
+LCS_FIELDS = ("A", "B", "C", "g", "D", "E", "F", "h")
+_LCS_FIELDS = LCS_FIELDS  # the verifier's import (kept until it reads LCS_FIELDS)
+#: y below this (plus the task's epsilon) counts as "in contact" when no epsilon is given.
+CONTACT_TOL = 1e-9
 
 
 def lcs_shapes(nx: int, nu: int, nc: int) -> dict[str, tuple[int, ...]]:
@@ -65,7 +67,7 @@ class LCS(eqx.Module):
         for name, shape in lcs_shapes(nx, nu, nc).items():
             got = tuple(getattr(self, name).shape)
             if got != shape:
-                raise ValueError(_shape_error("LCS", name, shape, got))
+                raise ValueError(shape_error("LCS", name, shape, got))
 
     @property
     def nx(self) -> int:
@@ -81,7 +83,7 @@ class LCS(eqx.Module):
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """The matrices as float64 numpy arrays, keyed by name."""
-        return {name: np.asarray(getattr(self, name), dtype=np.float64) for name in _LCS_FIELDS}
+        return {name: np.asarray(getattr(self, name), dtype=np.float64) for name in LCS_FIELDS}
 
 
 def lcs(A, B, C, D, E, F, h, g=None) -> LCS:
@@ -115,20 +117,14 @@ def euler(Ac, Bc, Cc, dt: float, *, gc=None, algebraic: tuple[int, ...] = ()):
     return identity + s[:, None] * Ac, s[:, None] * Bc, s[:, None] * Cc, s * gc
 
 
-def _check_covariance(owner: str, name: str, M: np.ndarray, n: int) -> None:
-    if M.shape != (n, n):
-        raise ValueError(_shape_error(owner, name, (n, n), M.shape))
-    if not np.all(np.isfinite(M)):
-        raise ValueError(f"{owner}.{name}: entries must be finite")
-    if not np.allclose(M, M.T, rtol=1e-10, atol=1e-300):
-        raise ValueError(f"{owner}.{name}: covariance must be symmetric")
-    scale = max(float(np.max(np.abs(M))), 1e-300)
-    lowest = float(np.min(np.linalg.eigvalsh(M))) if n else 0.0
-    if lowest < -1e-12 * scale:
-        raise ValueError(
-            f"{owner}.{name}: covariance must be positive semidefinite "
-            f"(smallest eigenvalue {lowest:.3g})"
-        )
+def contact_modes(y, epsilon: float = 0.0):
+    r"""Mode of each channel: `True` (contact, the plan's $z_0$) where $y \le \epsilon$.
+
+    The planner's contact mode keeps $y \in [\zeta\psi, \epsilon - \zeta\psi]$ and its
+    no-contact mode $y \ge \epsilon + \eta\psi$, so "$y \le \epsilon$" is the mode exactly as
+    the plan defines it; an exact LCP solution in contact has $y = 0$.
+    """
+    return y <= epsilon + CONTACT_TOL
 
 
 def psd_factor(M) -> np.ndarray:
@@ -195,14 +191,14 @@ class SDLCS(eqx.Module):
         nominal = model({k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()})
         if not isinstance(nominal, LCS):
             raise TypeError(f"SDLCS.model must return an LCS, got {type(nominal).__name__}")
-        for field in _LCS_FIELDS:
+        for field in LCS_FIELDS:
             if not np.all(np.isfinite(np.asarray(getattr(nominal, field)))):
                 raise ValueError(f"SDLCS.model: nominal {field} has non-finite entries")
         nx, nc = nominal.nx, nominal.nc
         W = np.zeros((nx, nx)) if W is None else np.asarray(W, dtype=np.float64)
         V = np.zeros((nc, nc)) if V is None else np.asarray(V, dtype=np.float64)
-        _check_covariance("SDLCS", "W", W, nx)
-        _check_covariance("SDLCS", "V", V, nc)
+        check_covariance("SDLCS", "W", W, nx)
+        check_covariance("SDLCS", "V", V, nc)
         self.model = model
         self.param_items = tuple(sorted(params.items()))
         self.std_items = tuple(sorted(param_std.items()))
@@ -258,39 +254,19 @@ class SDLCS(eqx.Module):
             return {}
         theta = {k: jnp.asarray(self.params[k], dtype=jnp.float64) for k in self.uncertain}
         jac = jax.jacfwd(self.matrices)(theta)
-        return {name: LCS(*(getattr(jac, f)[name] for f in _LCS_FIELDS)) for name in self.uncertain}
+        return {name: LCS(*(getattr(jac, f)[name] for f in LCS_FIELDS)) for name in self.uncertain}
 
     def deterministic(self) -> SDLCS:
         """The same model with every uncertainty removed (no parameter std, W = V = 0)."""
-        return SDLCS(
-            self.model,
-            self.params,
-            {},
-            np.zeros((self.nx, self.nx)),
-            np.zeros((self.nc, self.nc)),
-            name=self.name,
-            state_names=self.state_names,
-            input_names=self.input_names,
-            contact_names=self.contact_names,
+        return self.replace(
+            param_std={}, W=np.zeros((self.nx, self.nx)), V=np.zeros((self.nc, self.nc))
         )
 
     def replace(self, **changes) -> SDLCS:
         """A copy with some constructor arguments changed (`params`, `param_std`, `W`, `V` ...)."""
-        kwargs = dict(
-            model=self.model,
-            params=self.params,
-            param_std=self.param_std,
-            W=np.asarray(self.W),
-            V=np.asarray(self.V),
-            name=self.name,
-            state_names=self.state_names,
-            input_names=self.input_names,
-            contact_names=self.contact_names,
-        )
-        if "params" in changes:
-            kwargs["params"] = {**self.params, **changes.pop("params")}
-        kwargs.update(changes)
-        return SDLCS(**kwargs)
+        if "params" in changes:  # a partial update: the other parameters keep their values
+            changes["params"] = {**self.params, **changes["params"]}
+        return _fields.replace(self, **changes)
 
 
 def _labels(field: str, given, prefix: str, n: int) -> tuple[str, ...]:
@@ -318,7 +294,7 @@ class AffineModel:
         sensitivities: Mapping[str, Mapping[str, Any]],
         params: Mapping[str, float],
     ):
-        self.nominal = {f: np.asarray(nominal[f], dtype=np.float64) for f in _LCS_FIELDS}
+        self.nominal = {f: np.asarray(nominal[f], dtype=np.float64) for f in LCS_FIELDS}
         self.sensitivities = {
             p: {f: np.asarray(m, dtype=np.float64) for f, m in s.items()}
             for p, s in sensitivities.items()
@@ -331,13 +307,13 @@ class AffineModel:
             delta = jnp.asarray(params[p]) - self.params[p]
             for f, s in sens.items():
                 mats[f] = mats[f] + delta * s
-        return LCS(*(mats[f] for f in _LCS_FIELDS))
+        return LCS(*(mats[f] for f in LCS_FIELDS))
 
 
 def affine_copy(system: SDLCS) -> SDLCS:
     """`system` with its model replaced by the `AffineModel` linearised at the nominal point."""
     sens = {
-        p: {f: np.asarray(getattr(s, f)) for f in _LCS_FIELDS if np.any(np.asarray(getattr(s, f)))}
+        p: {f: np.asarray(getattr(s, f)) for f in LCS_FIELDS if np.any(np.asarray(getattr(s, f)))}
         for p, s in system.sensitivities().items()
     }
     model = AffineModel(system.nominal.as_dict(), sens, system.params)

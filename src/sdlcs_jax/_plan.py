@@ -8,11 +8,12 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._lcs import SDLCS, _shape_error
-from ._task import Task
+from . import _fields
+from ._fields import shape_error
+from ._lcs import SDLCS
+from ._options import PLAN_METHODS, PlanMethod, check_choice
+from ._task import Task, check_dimensions
 from ._types import Array, Bool, Float
-
-METHODS = ("miqpcc", "nominal", "erm", "ccc", "open_loop")
 
 
 class Plan(eqx.Module):
@@ -38,7 +39,7 @@ class Plan(eqx.Module):
 
     system: SDLCS
     task: Task
-    method: str = eqx.field(static=True)
+    method: PlanMethod = eqx.field(static=True)
     u: Float[Array, "N nu"]
     x: Float[Array, "N+1 nx"]
     lam: Float[Array, "N nc"]
@@ -57,7 +58,7 @@ class Plan(eqx.Module):
         *,
         system: SDLCS,
         task: Task,
-        method: str,
+        method: PlanMethod,
         u,
         x,
         lam,
@@ -71,8 +72,7 @@ class Plan(eqx.Module):
         solver: str,
         settings: dict[str, Any] | None = None,
     ):
-        if method not in METHODS:
-            raise ValueError(f"Plan.method: expected one of {METHODS}, got {method!r}")
+        check_choice("Plan.method", method, PLAN_METHODS)
         N, nx, nu, nc = task.horizon, system.nx, system.nu, system.nc
         arrays = {
             "u": (np.asarray(u, dtype=np.float64), (N, nu)),
@@ -84,7 +84,7 @@ class Plan(eqx.Module):
         }
         for name, (value, shape) in arrays.items():
             if value.shape != shape:
-                raise ValueError(_shape_error("Plan", name, shape, value.shape))
+                raise ValueError(shape_error("Plan", name, shape, value.shape))
             if value.dtype != bool and not np.all(np.isfinite(value)):
                 raise ValueError(f"Plan.{name}: entries must be finite")
         u_arr = arrays["u"][0]
@@ -97,11 +97,7 @@ class Plan(eqx.Module):
                 f"Plan.u: u[{k}, {i}] = {u_arr[k, i]:.6g} outside the task's input bounds "
                 f"[{lo[i]:g}, {hi[i]:g}]"
             )
-        if task.nx != nx or task.nu != nu or task.lambda_u.shape != (nc,):
-            raise ValueError(
-                f"Plan: task (nx={task.nx}, nu={task.nu}, nc={task.lambda_u.shape[0]}) does not "
-                f"match system (nx={nx}, nu={nu}, nc={nc})"
-            )
+        check_dimensions(system, task, "Plan: ")
         self.system = system
         self.task = task
         self.method = method
@@ -119,27 +115,7 @@ class Plan(eqx.Module):
 
     def replace(self, **changes) -> Plan:
         """A copy with `changes` (any constructor argument), validated like a new plan."""
-        fields = {
-            "system": self.system,
-            "task": self.task,
-            "method": self.method,
-            "u": self.u,
-            "x": self.x,
-            "lam": self.lam,
-            "z": self.z,
-            "Sigma_x": self.Sigma_x,
-            "psi": self.psi,
-            "objective": self.objective,
-            "status": self.status,
-            "gap": self.gap,
-            "solve_time": self.solve_time,
-            "solver": self.solver,
-            "settings": self.settings,
-        }
-        unknown = sorted(set(changes) - set(fields))
-        if unknown:
-            raise TypeError(f"Plan.replace: unknown field(s) {unknown}; expected {sorted(fields)}")
-        return Plan(**{**fields, **changes})
+        return _fields.replace(self, **changes)
 
     @property
     def settings(self) -> dict[str, Any]:

@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 
 from ._errors import PlanFileError
-from ._lcs import _LCS_FIELDS, SDLCS, AffineModel, lcs_shapes
-from ._plan import METHODS, Plan
-from ._task import MAX_HORIZON, SIGMA_Y_MODES, StateConstraint, Task
+from ._lcs import LCS_FIELDS, SDLCS, AffineModel, lcs_shapes
+from ._options import PLAN_METHODS, SIGMA_Y_MODES, WHEN
+from ._plan import Plan
+from ._task import MAX_HORIZON, StateConstraint, Task, lambda_u_within
 
 FORMAT = "sdlcs-plan/1"
 REPORT_FORMAT = "sdlcs-report/1"
@@ -90,7 +91,7 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
     s, t = plan.system, plan.task
     kind = "benchmark" if s.name in systems.names() and _is_benchmark_model(s) else "affine"
     sens = {
-        p: {f: _list(getattr(d, f)) for f in _LCS_FIELDS if np.any(np.asarray(getattr(d, f)))}
+        p: {f: _list(getattr(d, f)) for f in LCS_FIELDS if np.any(np.asarray(getattr(d, f)))}
         for p, d in s.sensitivities().items()
     }
     return {
@@ -433,7 +434,7 @@ def _read_system(r: _Reader, raw) -> SDLCS:
             r.fail(f"system.param_std.{p}", "not one of system.params")
         if not v > 0:
             r.fail(f"system.param_std.{p}", f"expected a positive std, got {v!r}")
-    mats_raw = r.obj(s["matrices"], "system.matrices", _LCS_FIELDS)
+    mats_raw = r.obj(s["matrices"], "system.matrices", LCS_FIELDS)
     h = r.vector(mats_raw["h"], "system.matrices.h")
     g = r.vector(mats_raw["g"], "system.matrices.g")
     nc, nx = h.shape[0], g.shape[0]
@@ -442,7 +443,7 @@ def _read_system(r: _Reader, raw) -> SDLCS:
         len(B_rows[0]) if isinstance(B_rows, list) and B_rows and isinstance(B_rows[0], list) else 0
     )
     shapes = lcs_shapes(nx, nu, nc)
-    mats = {f: r.array(mats_raw[f], f"system.matrices.{f}", shapes[f]) for f in _LCS_FIELDS}
+    mats = {f: r.array(mats_raw[f], f"system.matrices.{f}", shapes[f]) for f in LCS_FIELDS}
     sens_raw = s["sensitivities"]
     if not isinstance(sens_raw, dict):
         r.fail("system.sensitivities", f"expected an object, got {_kind(sens_raw)}")
@@ -455,7 +456,7 @@ def _read_system(r: _Reader, raw) -> SDLCS:
             r.fail(where, f"expected an object, got {_kind(fields)}")
         for f in fields:
             if f not in shapes:
-                r.fail(f"{where}.{f}", f"expected one of {', '.join(_LCS_FIELDS)}")
+                r.fail(f"{where}.{f}", f"expected one of {', '.join(LCS_FIELDS)}")
         sens[p] = {f: r.array(m, f"{where}.{f}", shapes[f]) for f, m in fields.items()}
     W = r.covariance(s["W"], "system.W", nx)
     V = r.covariance(s["V"], "system.V", nc)
@@ -478,7 +479,7 @@ def _read_system(r: _Reader, raw) -> SDLCS:
     except (ValueError, TypeError) as exc:
         r.fail("system", str(exc))
     got = system.nominal.as_dict()
-    for f in _LCS_FIELDS:
+    for f in LCS_FIELDS:
         if not np.allclose(got[f], mats[f], rtol=1e-12, atol=1e-14):
             r.fail(
                 f"system.matrices.{f}",
@@ -509,7 +510,7 @@ def _read_task(r: _Reader, raw, system: SDLCS) -> Task:
             if any(not 0 <= k <= horizon for k in when):
                 r.fail(f"{where}.when", f"steps must lie in 0..{horizon}")
         else:
-            when = r.string(when, f"{where}.when", ("running", "terminal", "all"))
+            when = r.string(when, f"{where}.when", WHEN)
         constraints.append(
             StateConstraint(
                 a=tuple(r.array(c["a"], f"{where}.a", (nx,)).tolist()),
@@ -523,7 +524,7 @@ def _read_task(r: _Reader, raw, system: SDLCS) -> Task:
     u_max = r.array(t["u_max"], "task.u_max", (nu,), allow_null=True)
     big_m = r.number(t["big_m"], "task.big_m", positive=True)
     lambda_u = r.array(t["lambda_u"], "task.lambda_u", (nc,))
-    if np.any(lambda_u <= 0) or np.any(lambda_u > big_m):
+    if not lambda_u_within(lambda_u, big_m):
         r.fail("task.lambda_u", f"expected bounds in (0, big_m = {big_m}]")
     try:
         return Task(
@@ -570,7 +571,7 @@ def _read_plan(r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task) -> P
         return Plan(
             system=system,
             task=task,
-            method=r.string(p["method"], "plan.method", METHODS),
+            method=r.string(p["method"], "plan.method", PLAN_METHODS),
             u=r.array(a["u"], "arrays.u", (N, nu)),
             x=x,
             lam=r.array(a["lam"], "arrays.lam", (N, nc)),

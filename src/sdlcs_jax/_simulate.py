@@ -7,21 +7,10 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._lcs import CONTACT_TOL as CONTACT_TOL
 from ._lcs import SDLCS
+from ._lcs import contact_modes as contact_modes  # re-exported: its home is the model
 from .lcp._numpy_lemke import SUCCESS, lemke
-
-#: y below this (plus the task's epsilon) counts as "in contact" when no epsilon is given.
-CONTACT_TOL = 1e-9
-
-
-def contact_modes(y, epsilon: float = 0.0):
-    r"""Mode of each channel: `True` (contact, the plan's $z_0$) where $y \le \epsilon$.
-
-    The planner's contact mode keeps $y \in [\zeta\psi, \epsilon - \zeta\psi]$ and its
-    no-contact mode $y \ge \epsilon + \eta\psi$, so "$y \le \epsilon$" is the mode exactly as
-    the plan defines it; an exact LCP solution in contact has $y = 0$.
-    """
-    return y <= epsilon + CONTACT_TOL
 
 
 class Trajectory(NamedTuple):

@@ -15,11 +15,11 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._lcs import _check_covariance, _shape_error
+from . import _fields
+from ._fields import check_covariance, shape_error
+from ._options import SIGMA_Y_MODES, WHEN, SigmaY, When, check_choice
 from ._types import Array, Bool, Float
 
-_WHEN = ("running", "terminal", "all")
-SIGMA_Y_MODES = ("paper", "parametric", "full")
 # the planner and the verifier hold O(N) arrays and an O(N)-variable MIQP: a larger horizon is
 # a typo or a corrupted file, not a task
 MAX_HORIZON = 100_000
@@ -36,7 +36,7 @@ class StateConstraint:
     a: tuple[float, ...]
     b: float
     risk: float
-    when: str | tuple[int, ...] = "running"
+    when: When | tuple[int, ...] = "running"
     name: str = ""
 
     def steps(self, horizon: int) -> tuple[int, ...]:
@@ -114,7 +114,7 @@ class Task(eqx.Module):
     big_m: float = eqx.field(static=True)
     lambda_u: Float[Array, " nc"]
     delta: float = eqx.field(static=True)
-    sigma_y: str = eqx.field(static=True)
+    sigma_y: SigmaY = eqx.field(static=True)
 
     def __init__(
         self,
@@ -132,7 +132,7 @@ class Task(eqx.Module):
         Sigma0=None,
         u_min=None,
         u_max=None,
-        sigma_y: str = "paper",
+        sigma_y: SigmaY = "paper",
     ):
         if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
             raise ValueError(f"Task.horizon: expected a positive integer, got {horizon!r}")
@@ -143,20 +143,20 @@ class Task(eqx.Module):
         if Q.ndim != 2 or Q.shape[0] != Q.shape[1]:
             raise ValueError(f"Task.Q: expected a square matrix, got shape {Q.shape}")
         nx = Q.shape[0]
-        _check_covariance("Task", "Q", Q, nx)
+        check_covariance("Task", "Q", Q, nx)
         x0 = np.asarray(x0, dtype=np.float64)
         if x0.shape != (nx,):
-            raise ValueError(_shape_error("Task", "x0", (nx,), x0.shape))
+            raise ValueError(shape_error("Task", "x0", (nx,), x0.shape))
         Sigma0 = np.zeros((nx, nx)) if Sigma0 is None else np.asarray(Sigma0, dtype=np.float64)
-        _check_covariance("Task", "Sigma0", Sigma0, nx)
+        check_covariance("Task", "Sigma0", Sigma0, nx)
         R = np.atleast_2d(np.asarray(R, dtype=np.float64))
         nu = R.shape[0]
-        _check_covariance("Task", "R", R, nu)
+        check_covariance("Task", "R", R, nu)
         u_min = np.full(nu, -np.inf) if u_min is None else np.asarray(u_min, dtype=np.float64)
         u_max = np.full(nu, np.inf) if u_max is None else np.asarray(u_max, dtype=np.float64)
         for field, value in (("u_min", u_min), ("u_max", u_max)):
             if value.shape != (nu,):
-                raise ValueError(_shape_error("Task", field, (nu,), value.shape))
+                raise ValueError(shape_error("Task", field, (nu,), value.shape))
             if np.any(np.isnan(value)):
                 raise ValueError(f"Task.{field}: NaN bound")
         if np.any(u_min > u_max):
@@ -168,14 +168,13 @@ class Task(eqx.Module):
                 raise ValueError(f"Task.{name}: expected a positive number, got {value!r}")
         if not (0 < delta <= 0.5):
             raise ValueError(f"Task.delta: expected a probability in (0, 0.5], got {delta!r}")
-        if sigma_y not in SIGMA_Y_MODES:
-            raise ValueError(f"Task.sigma_y: expected one of {SIGMA_Y_MODES}, got {sigma_y!r}")
+        check_choice("Task.sigma_y", sigma_y, SIGMA_Y_MODES)
         lambda_u = np.atleast_1d(np.asarray(lambda_u, dtype=np.float64))
         if lambda_u.ndim != 1 or not np.all(lambda_u > 0) or not np.all(np.isfinite(lambda_u)):
             raise ValueError(
                 f"Task.lambda_u: expected positive finite bounds per channel, got {lambda_u}"
             )
-        if np.any(lambda_u > big_m):
+        if not lambda_u_within(lambda_u, big_m):
             raise ValueError(
                 f"Task.lambda_u: must not exceed big_m = {big_m} (got {lambda_u.tolist()})"
             )
@@ -192,8 +191,8 @@ class Task(eqx.Module):
                 raise ValueError(
                     f"{label}.risk: expected a probability in (0, 0.5], got {c.risk!r}"
                 )
-            if c.when not in _WHEN and not isinstance(c.when, tuple):
-                raise ValueError(f"{label}.when: expected one of {_WHEN} or a tuple of steps")
+            if c.when not in WHEN and not isinstance(c.when, tuple):
+                raise ValueError(f"{label}.when: expected one of {WHEN} or a tuple of steps")
             c.steps(int(horizon))
         names = [c.name or f"c{i}" for i, c in enumerate(constraints)]
         if len(set(names)) != len(names):
@@ -247,6 +246,12 @@ class Task(eqx.Module):
         _, _, _, active = self.constraint_arrays()
         return active[:, -1] & ~active[:, :-1].any(axis=1)
 
+    def cost(self, x, u) -> float:
+        r"""$\sum_{k<N} x_k^\top Q x_k + u_k^\top R u_k$ of states `x` (N+1 rows) and inputs `u`."""
+        x, u = np.asarray(x), np.asarray(u)
+        Q, R = np.asarray(self.Q), np.asarray(self.R)
+        return float(np.einsum("ki,ij,kj->", x[:-1], Q, x[:-1]) + np.einsum("ki,ij,kj->", u, R, u))
+
     def comp_risk(self, nc: int) -> float:
         r"""$\theta = \Delta / (2 N n_c)$: the risk of each complementarity chance constraint."""
         return self.delta / (2 * self.horizon * nc)
@@ -259,21 +264,22 @@ class Task(eqx.Module):
 
     def replace(self, **changes) -> Task:
         """A copy with some constructor arguments changed."""
-        kwargs = dict(
-            horizon=self.horizon,
-            dt=self.dt,
-            x0=np.asarray(self.x0),
-            Sigma0=np.asarray(self.Sigma0),
-            Q=np.asarray(self.Q),
-            R=np.asarray(self.R),
-            u_min=np.asarray(self.u_min),
-            u_max=np.asarray(self.u_max),
-            constraints=self.constraints,
-            epsilon=self.epsilon,
-            big_m=self.big_m,
-            lambda_u=np.asarray(self.lambda_u),
-            delta=self.delta,
-            sigma_y=self.sigma_y,
+        return _fields.replace(self, **changes)
+
+
+def lambda_u_within(lambda_u, big_m: float) -> bool:
+    r"""Whether every $\lambda_u$ lies in $(0, M]$: the paper's big-M is a bound on $\lambda$,
+    and $\lambda_u$ must not exceed it (the rule of `Task` and of the plan-file reader)."""
+    lambda_u = np.asarray(lambda_u, dtype=np.float64)
+    return bool(np.all((lambda_u > 0) & (lambda_u <= big_m)))
+
+
+def check_dimensions(system, task: Task, owner: str = "") -> None:
+    """Raise `ValueError` unless `task` has the state, input and contact dimensions of
+    `system` (the message starts with `owner`, e.g. "Plan: ")."""
+    nx, nu, nc = system.nx, system.nu, system.nc
+    if task.nx != nx or task.nu != nu or task.lambda_u.shape != (nc,):
+        raise ValueError(
+            f"{owner}task (nx={task.nx}, nu={task.nu}, nc={task.lambda_u.shape[0]}) does not "
+            f"match system (nx={nx}, nu={nu}, nc={nc})"
         )
-        kwargs.update(changes)
-        return Task(**kwargs)

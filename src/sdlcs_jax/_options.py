@@ -1,0 +1,56 @@
+"""The option names of sdlcs_jax, in one place: a `Literal` alias and the tuple of its values
+for every choice a user makes by name, and the one check that names the field.
+
+A module that takes one of these options annotates it with the alias and validates it with
+`check_choice(field, value, TUPLE)`; nothing else spells the values out.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Literal, get_args
+
+#: The planning methods (`make_plan`, `sdlcs plan --method`), in the order of the comparison.
+Method = Literal["miqpcc", "nominal", "erm", "ccc"]
+METHODS: tuple[Method, ...] = get_args(Method)
+
+#: A plan's method: a planning method, or "open_loop" (inputs given by the user).
+PlanMethod = Literal["miqpcc", "nominal", "erm", "ccc", "open_loop"]
+PLAN_METHODS: tuple[PlanMethod, ...] = get_args(PlanMethod)
+
+#: The methods whose plans promise no violation probability (their task's Delta is not a
+#: promise: the nominal plan is noise-free, ERM and CCC bound no joint probability).
+UNPROMISED_METHODS: tuple[Method, ...] = ("nominal", "erm", "ccc")
+
+#: The MIQPCC's contact form: "paper" (the paper's epsilon band in contact) or "lcp"
+#: (y-bar = 0 in contact, what the exact LCP gives noise-free).
+Contact = Literal["paper", "lcp"]
+CONTACT_FORMS: tuple[Contact, ...] = get_args(Contact)
+
+#: The planner's state covariance: the paper's (lambda deterministic), or propagated along the
+#: plan's own contact modes and re-planned to a fixed point of the modes.
+SigmaX = Literal["paper", "modes"]
+SIGMA_X_MODES: tuple[SigmaX, ...] = get_args(SigmaX)
+
+#: The reading of Sigma_y (a task setting): see `sdlcs_jax.planners.sigma_y`.
+SigmaY = Literal["paper", "parametric", "full"]
+SIGMA_Y_MODES: tuple[SigmaY, ...] = get_args(SigmaY)
+
+#: Which constraints count towards a violation in the verifier.
+Events = Literal["all", "terminal"]
+EVENTS: tuple[Events, ...] = get_args(Events)
+
+#: The steps a state chance constraint applies at, by name (or a tuple of step indices).
+When = Literal["running", "terminal", "all"]
+WHEN: tuple[When, ...] = get_args(When)
+
+#: The state rows the ERM and CCC baselines keep as hard constraints on the mean.
+StateConstraints = Literal["terminal", "all"]
+STATE_CONSTRAINT_MODES: tuple[StateConstraints, ...] = get_args(StateConstraints)
+
+
+def check_choice(field: str, value: object, choices: Sequence[object]) -> None:
+    """Raise `ValueError("<field>: expected one of <choices>, got <value>")` unless `value` is
+    one of `choices`."""
+    if value not in choices:
+        raise ValueError(f"{field}: expected one of {tuple(choices)}, got {value!r}")

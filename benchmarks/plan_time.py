@@ -26,7 +26,7 @@ import pyscipopt
 from _machine import machine
 
 from sdlcs_jax import PlanningError, systems
-from sdlcs_jax.plan import plan_miqpcc
+from sdlcs_jax.planners import plan_miqpcc
 
 ROOT = Path(__file__).resolve().parents[1]
 

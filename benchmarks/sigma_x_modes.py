@@ -24,8 +24,8 @@ from _machine import machine
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax._compare import LCP_VARIANT_TASK
-from sdlcs_jax.plan import plan_miqpcc
+from sdlcs_jax.paper import LCP_VARIANT_TASK
+from sdlcs_jax.planners import plan_miqpcc
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -76,7 +76,7 @@ def test_derivatives_match_finite_differences_and_are_finite_at_zero_sigma():
 
 def test_casadi_version_agrees_with_jax():
     pytest.importorskip("casadi")
-    from sdlcs_jax.baselines._erm import erm_casadi
+    from sdlcs_jax.planners.nlp._erm import erm_casadi
 
     for x, mu, sigma in GRID + [(2.0, 0.0, 1e-10), (0.0, 0.2, 1e-6)]:
         assert float(erm_casadi(x, mu, sigma)) == pytest.approx(

@@ -10,11 +10,11 @@ from sdlcs_jax._lcs import jnp
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._plan_io import plan_from_dict, plan_to_dict
 from sdlcs_jax.plan import (
-    _miqpcc,
     plan_miqpcc,
     propagate_covariance,
     propagate_covariance_along_modes,
 )
+from sdlcs_jax.planners.miqp import _strategy
 
 DT, K, N = 0.1, 20.0, 12
 
@@ -109,11 +109,11 @@ def test_modes_plan_keeps_its_promise_where_the_papers_does_not():
 
 def test_modes_that_never_settle_raise(monkeypatch):
     system, task = systems.get("cartpole_softwalls", 0.1)
-    real = _miqpcc._plan
+    real = _strategy.solve_miqp
     flip = {"n": 0}
 
-    def alternating(system, task, **kw):
-        plan = real(system, task, **kw)
+    def alternating(*args, **kw):
+        plan = real(*args, **kw)
         flip["n"] += 1
         if flip["n"] % 2:  # every other solve pretends to choose other modes
             z = np.asarray(plan.z).copy()
@@ -121,7 +121,7 @@ def test_modes_that_never_settle_raise(monkeypatch):
             plan = plan.replace(z=z)
         return plan
 
-    monkeypatch.setattr(_miqpcc, "_plan", alternating)
+    monkeypatch.setattr(_strategy, "solve_miqp", alternating)
     with pytest.raises(PlanningError, match=r"did not settle in 2 re-plans"):
         plan_miqpcc(system, task, sigma_x="modes", sigma_x_iterations=2)
 

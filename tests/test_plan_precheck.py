@@ -6,7 +6,8 @@ import pytest
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax.plan import _tighten, plan_miqpcc, precheck
+from sdlcs_jax.plan import plan_miqpcc, precheck
+from sdlcs_jax.planners.miqp import _tighten
 
 
 @pytest.fixture

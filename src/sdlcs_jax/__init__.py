@@ -8,8 +8,9 @@ import jax as _jax
 _jax.config.update("jax_enable_x64", True)
 
 from . import lcp as lcp  # noqa: E402
+from . import paper as paper  # noqa: E402
+from . import planners as planners  # noqa: E402
 from . import systems as systems  # noqa: E402
-from ._compare import compare as compare  # noqa: E402
 from ._devices import use_host_devices as use_host_devices  # noqa: E402
 from ._errors import InfeasibleError as InfeasibleError  # noqa: E402
 from ._errors import NoIncumbentError as NoIncumbentError  # noqa: E402
@@ -20,18 +21,17 @@ from ._errors import SolverMissingError as SolverMissingError  # noqa: E402
 from ._lcs import LCS as LCS  # noqa: E402
 from ._lcs import SDLCS as SDLCS  # noqa: E402
 from ._lcs import AffineModel as AffineModel  # noqa: E402
+from ._lcs import contact_modes as contact_modes  # noqa: E402
 from ._lcs import euler as euler  # noqa: E402
 from ._lcs import lcs as lcs  # noqa: E402
 from ._plan import Plan as Plan  # noqa: E402
 from ._plan import plan_from_inputs as plan_from_inputs  # noqa: E402
 from ._plan_io import load_plan as load_plan  # noqa: E402
 from ._plan_io import save_plan as save_plan  # noqa: E402
-from ._planning import make_plan as make_plan  # noqa: E402
 from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
 from ._probability import sequential_decision as sequential_decision  # noqa: E402
 from ._probability import wilson as wilson  # noqa: E402
 from ._simulate import Trajectory as Trajectory  # noqa: E402
-from ._simulate import contact_modes as contact_modes  # noqa: E402
 from ._simulate import simulate as simulate  # noqa: E402
 from ._task import StateConstraint as StateConstraint  # noqa: E402
 from ._task import Task as Task  # noqa: E402
@@ -43,12 +43,14 @@ from ._verify import Report as Report  # noqa: E402
 from ._verify import check as check  # noqa: E402
 from ._verify import trajectories as trajectories  # noqa: E402
 from ._verify import verify as verify  # noqa: E402
+from .paper import compare as compare  # noqa: E402
+from .planners import make_plan as make_plan  # noqa: E402
 
 __version__ = importlib.metadata.version("sdlcs_jax")
 
 
 def __getattr__(name: str):
-    # The planners import cvxpy / casadi: loaded on first use, so that verifying is light.
+    # The deprecated homes of the planners: `plan` imports cvxpy, so both load on first use.
     if name in ("plan", "baselines"):
         import importlib
 

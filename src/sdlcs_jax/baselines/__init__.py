@@ -1,8 +1,6 @@
-"""The baselines of the paper's comparison, as NLPs solved with IPOPT (optional extra `baselines`).
-
-* `plan_erm`: expected residual minimisation (Drnach and Zhao, RA-L 2021);
-* `plan_ccc`: chance complementarity constraints (Drnach, Zhang and Zhao, arXiv 2105.09973);
-* `erm_expectation`: the closed form of $\\mathbb E[\\min(x, y)^2]$, $y$ Gaussian (JAX).
+"""Deprecated: the baselines are planners in `sdlcs_jax.planners` (`ERM`, `CCC`, `plan_erm`,
+`plan_ccc`, `residuals`, `erm_expectation`) and their runs for the paper's table are in
+`sdlcs_jax.paper` (`benchmark_plans`, `replay_check`, ...). Re-exported here.
 
 >>> from sdlcs_jax import systems
 >>> from sdlcs_jax.baselines import plan_erm
@@ -10,17 +8,17 @@
 >>> plan = plan_erm(system, task, beta=1e3)
 """
 
-from ._benchmarks import PAPER_BETAS as PAPER_BETAS
-from ._benchmarks import BaselineRun as BaselineRun
-from ._benchmarks import ReplayCheck as ReplayCheck
-from ._benchmarks import benchmark_plans as benchmark_plans
-from ._benchmarks import format_table as format_table
-from ._benchmarks import replay_check as replay_check
-from ._erm import erm_expectation as erm_expectation
-from ._nlp import COMP_TOL as COMP_TOL
-from ._nlp import plan_ccc as plan_ccc
-from ._nlp import plan_erm as plan_erm
-from ._nlp import residuals as residuals
+from ..paper import PAPER_BETAS as PAPER_BETAS
+from ..paper import BaselineRun as BaselineRun
+from ..paper import ReplayCheck as ReplayCheck
+from ..paper import benchmark_plans as benchmark_plans
+from ..paper import format_table as format_table
+from ..paper import replay_check as replay_check
+from ..planners import COMP_TOL as COMP_TOL
+from ..planners import erm_expectation as erm_expectation
+from ..planners import plan_ccc as plan_ccc
+from ..planners import plan_erm as plan_erm
+from ..planners import residuals as residuals
 
 __all__ = [
     "COMP_TOL",

@@ -1,5 +1,5 @@
 """`python -m sdlcs_jax.baselines`: the paper's baseline plans (N = 20) and their replays."""
 
-from ._benchmarks import benchmark_plans, format_table
+from ..paper import benchmark_plans, format_table
 
 print(format_table(benchmark_plans()))

@@ -20,10 +20,10 @@ import dataclasses
 import numpy as np
 from scipy.stats import norm
 
-from .._lcs import SDLCS
-from .._task import Task
+from ..._covariance import covariance_parts
+from ..._lcs import SDLCS
+from ..._task import Task
 from ._coefficients import Coefficients, coefficients
-from ._propagate import covariance_parts
 from ._tighten import IntervalBounds, interval_bounds
 
 __all__ = ["Diagnosis", "Finding", "precheck"]

@@ -22,11 +22,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from .._lcs import SDLCS
-from .._task import Task
+from ..._lcs import SDLCS
+from ..._task import Task
 from ._coefficients import Coefficients
 
-__all__ = ["IntervalBounds", "interval_bounds", "Relaxation", "tighten"]
+__all__ = ["IntervalBounds", "Relaxation", "TightenStats", "interval_bounds", "tighten"]
 
 
 def _imatvec(M: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -274,6 +274,23 @@ class Relaxation:
         return self._linprog(c, lo, hi)
 
 
+@dataclasses.dataclass(frozen=True)
+class TightenStats:
+    """What the tightening did and found.
+
+    Arguments:
+        lp_count: the LPs solved.
+        impossible: the modes found impossible, `(k, i, mode)`.
+        infeasible: the MIQPCC has no feasible point.
+        relaxation_infeasible: that because the whole LP relaxation is empty.
+    """
+
+    lp_count: int
+    impossible: tuple[tuple[int, int, str], ...] = ()
+    infeasible: bool = False
+    relaxation_infeasible: bool = False
+
+
 def _margin(bound: float) -> float:
     """A bound loosened by the LP's tolerance, so that it never cuts a feasible point."""
     return bound + 1e-7 * max(1.0, abs(bound))
@@ -281,7 +298,7 @@ def _margin(bound: float) -> float:
 
 def tighten(
     system: SDLCS, task: Task, coef: Coefficients, *, rounds: int = 2
-) -> tuple[Coefficients, dict]:
+) -> tuple[Coefficients, TightenStats]:
     r"""Replace the constant big-M by valid per-(k, i) bounds from the LP relaxation.
 
     Arguments:
@@ -291,9 +308,7 @@ def tighten(
 
     Returns:
         `(coef, stats)`: the tightened constants (`lam_big`, `y_big`, `forced` updated) and
-        `stats`: `lp_count`, `impossible` (the modes found impossible, `(k, i, mode)`),
-        `infeasible` (the MIQPCC has no feasible point) and `relaxation_infeasible` (that
-        because the whole LP relaxation is empty).
+        a `TightenStats`.
     """
     N, nc = task.horizon, system.nc
     lam_u = np.asarray(task.lambda_u, dtype=np.float64)
@@ -303,12 +318,9 @@ def tighten(
         relax = Relaxation(system, task, coef)
         if relax.maximise(np.zeros(relax.n)) is None:
             # the whole relaxation is empty (with the forced modes): no mode anywhere helps
-            return coef, {
-                "lp_count": lp_count + relax.lp_count,
-                "impossible": impossible,
-                "infeasible": True,
-                "relaxation_infeasible": True,
-            }
+            return coef, TightenStats(
+                lp_count + relax.lp_count, tuple(impossible), True, relaxation_infeasible=True
+            )
         lam_big = coef.lam_big.copy()
         y_big = coef.y_big.copy()
         forced = coef.forced.copy()
@@ -329,21 +341,15 @@ def tighten(
                     best = relax.maximise(c, {zc: 0.0})
                     if best is None:
                         if forced[k, i] == 0:
-                            return coef.replace(forced=forced), {
-                                "lp_count": lp_count + relax.lp_count,
-                                "impossible": impossible + [(k, i, "no_contact")],
-                                "infeasible": True,
-                                "relaxation_infeasible": False,
-                            }
+                            return coef.replace(forced=forced), TightenStats(
+                                lp_count + relax.lp_count,
+                                (*impossible, (k, i, "no_contact")),
+                                infeasible=True,
+                            )
                         forced[k, i] = 1
                         impossible.append((k, i, "no_contact"))
                     else:
                         y_big[k, i] = min(y_big[k, i], _margin(max(best + c0, coef.free_lo[k, i])))
         lp_count += relax.lp_count
         coef = coef.replace(lam_big=lam_big, y_big=y_big, forced=forced)
-    return coef, {
-        "lp_count": lp_count,
-        "impossible": impossible,
-        "infeasible": False,
-        "relaxation_infeasible": False,
-    }
+    return coef, TightenStats(lp_count, tuple(impossible))

@@ -1,4 +1,5 @@
-r"""Covariance propagation, $\Sigma_y$ in its three readings, and the risk multipliers.
+r"""The planners' model of the uncertainty: state covariance propagation and $\Sigma_y$ in its
+three readings (`Task.sigma_y`), from the SDLCS's parameter sensitivities and noise.
 
 Everything here is independent of the decisions: the paper takes the worst case
 $\lambda = \lambda_u$ for the parametric part of $C\lambda$ and $F\lambda$, so $\Sigma_{x_k}$,
@@ -16,23 +17,19 @@ parameters add (independent parameters, assumption 3 of the paper: diagonal cova
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
-from scipy.stats import norm
 
-from .._lcs import SDLCS
-from .._task import Task
+from ._lcs import SDLCS
+from ._options import SIGMA_Y_MODES, SigmaY, check_choice
+from ._task import Task
 
 __all__ = [
-    "RiskMultipliers",
     "covariance_parts",
     "propagate_covariance",
     "propagate_covariance_along_modes",
-    "psi",
-    "risk_multipliers",
     "sigma_cl",
     "sigma_y",
+    "y_std",
 ]
 
 # Matrices whose parameter sensitivity would make Sigma depend on the decisions (x, u).
@@ -53,7 +50,7 @@ def _sensitivities(system: SDLCS) -> dict[str, dict[str, np.ndarray]]:
     }
 
 
-def _check_supported(system: SDLCS, sigma_y_mode: str) -> None:
+def _check_supported(system: SDLCS, sigma_y_mode: SigmaY) -> None:
     """The "parametric" and "full" readings refuse sensitivities they cannot honour."""
     if sigma_y_mode == "paper":
         return
@@ -166,7 +163,7 @@ def propagate_covariance_along_modes(
 
 
 def covariance_parts(
-    system: SDLCS, task: Task, Sigma_x: np.ndarray | None = None, mode: str | None = None
+    system: SDLCS, task: Task, Sigma_x: np.ndarray | None = None, mode: SigmaY | None = None
 ) -> dict[str, np.ndarray]:
     r"""The named contributions to $\mathrm{diag}\,\Sigma_{y_{k+1}}$, each `(N, nc)`.
 
@@ -182,8 +179,7 @@ def covariance_parts(
         mode: the reading (default `task.sigma_y`).
     """
     mode = task.sigma_y if mode is None else mode
-    if mode not in ("paper", "parametric", "full"):
-        raise ValueError(f"sigma_y: expected 'paper', 'parametric' or 'full', got {mode!r}")
+    check_choice("sigma_y", mode, SIGMA_Y_MODES)
     _check_supported(system, mode)
     N, nc = task.horizon, system.nc
     lambda_u = np.asarray(task.lambda_u, dtype=np.float64)
@@ -204,7 +200,7 @@ def covariance_parts(
 
 
 def sigma_y(
-    system: SDLCS, task: Task, Sigma_x: np.ndarray | None = None, mode: str | None = None
+    system: SDLCS, task: Task, Sigma_x: np.ndarray | None = None, mode: SigmaY | None = None
 ) -> np.ndarray:
     r"""$\Sigma_{y_{k+1}}$ for $k = 0..N-1$ in the reading `mode` (default `task.sigma_y`).
 
@@ -241,38 +237,10 @@ def sigma_y(
     return out
 
 
-def psi(
-    system: SDLCS, task: Task, Sigma_x: np.ndarray | None = None, mode: str | None = None
+def y_std(
+    system: SDLCS, task: Task, Sigma_x: np.ndarray | None = None, mode: SigmaY | None = None
 ) -> np.ndarray:
-    r"""$\psi_{k,i} = \sqrt{\Sigma_{y_{k+1},ii}}$, `(N, nc)`."""
+    r"""$\psi_{k,i} = \sqrt{\Sigma_{y_{k+1},ii}}$, `(N, nc)`: the standard deviation of each
+    $y_{k+1,i}$ (a plan stores it as `Plan.psi`)."""
     S = sigma_y(system, task, Sigma_x, mode)
     return np.sqrt(np.clip(np.diagonal(S, axis1=1, axis2=2), 0.0, None))
-
-
-@dataclasses.dataclass(frozen=True)
-class RiskMultipliers:
-    r"""The standard-normal quantiles of the deterministic equivalents.
-
-    Arguments:
-        alpha: $\Phi^{-1}(1 - r_l)$ per state constraint row $l$ (its stated risk $r_l$).
-        theta: $\Delta / (2 N n_c)$, each complementarity chance constraint's risk.
-        zeta: $\Phi^{-1}(1 - \theta/2)$ (the contact mode's two one-sided halves).
-        eta: $\Phi^{-1}(1 - \theta)$ (the no-contact mode).
-    """
-
-    alpha: np.ndarray
-    theta: float
-    zeta: float
-    eta: float
-
-
-def risk_multipliers(task: Task, nc: int) -> RiskMultipliers:
-    r"""$\alpha_l$, $\theta$, $\zeta$, $\eta$ of the paper's MIQPCC for `task`."""
-    _, _, risk, _ = task.constraint_arrays()
-    theta = task.comp_risk(nc)
-    return RiskMultipliers(
-        alpha=norm.isf(risk),
-        theta=float(theta),
-        zeta=float(norm.isf(theta / 2.0)),
-        eta=float(norm.isf(theta)),
-    )

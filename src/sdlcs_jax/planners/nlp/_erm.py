@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax.scipy.special import ndtr
 
-from .._types import Array, Float
+from ..._types import Array, Float
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
 

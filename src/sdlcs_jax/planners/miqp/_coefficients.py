@@ -17,13 +17,41 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from scipy.stats import norm
 
-from .._lcs import SDLCS
-from .._task import Task
-from ._propagate import RiskMultipliers, propagate_covariance, psi, risk_multipliers
+from ..._covariance import propagate_covariance, y_std
+from ..._lcs import SDLCS
+from ..._options import CONTACT_FORMS, Contact, check_choice
+from ..._task import Task
 
-#: "paper": the contact band of the paper; "lcp": contact keeps the mean at y = 0 exactly.
-CONTACT_FORMS = ("paper", "lcp")
+
+@dataclasses.dataclass(frozen=True)
+class RiskMultipliers:
+    r"""The standard-normal quantiles of the deterministic equivalents.
+
+    Arguments:
+        alpha: $\Phi^{-1}(1 - r_l)$ per state constraint row $l$ (its stated risk $r_l$).
+        theta: $\Delta / (2 N n_c)$, each complementarity chance constraint's risk.
+        zeta: $\Phi^{-1}(1 - \theta/2)$ (the contact mode's two one-sided halves).
+        eta: $\Phi^{-1}(1 - \theta)$ (the no-contact mode).
+    """
+
+    alpha: np.ndarray
+    theta: float
+    zeta: float
+    eta: float
+
+
+def risk_multipliers(task: Task, nc: int) -> RiskMultipliers:
+    r"""$\alpha_l$, $\theta$, $\zeta$, $\eta$ of the paper's MIQPCC for `task`."""
+    _, _, risk, _ = task.constraint_arrays()
+    theta = task.comp_risk(nc)
+    return RiskMultipliers(
+        alpha=norm.isf(risk),
+        theta=float(theta),
+        zeta=float(norm.isf(theta / 2.0)),
+        eta=float(norm.isf(theta)),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,7 +92,7 @@ class Coefficients:
     forced: np.ndarray
     u_lo: np.ndarray
     u_hi: np.ndarray
-    contact: str = "paper"
+    contact: Contact = "paper"
     cost_cutoff: float | None = None
 
     def replace(self, **changes) -> Coefficients:
@@ -72,7 +100,7 @@ class Coefficients:
 
 
 def coefficients(
-    system: SDLCS, task: Task, *, contact: str = "paper", Sigma_x: np.ndarray | None = None
+    system: SDLCS, task: Task, *, contact: Contact = "paper", Sigma_x: np.ndarray | None = None
 ) -> Coefficients:
     r"""The paper's constants for `(system, task)`, with the constant big-M `task.big_m`.
 
@@ -84,8 +112,7 @@ def coefficients(
         Sigma_x: `(N+1, nx, nx)` state covariances to use (default: `propagate_covariance`,
             the paper's; see also `propagate_covariance_along_modes`).
     """
-    if contact not in CONTACT_FORMS:
-        raise ValueError(f"contact: expected one of {CONTACT_FORMS}, got {contact!r}")
+    check_choice("contact", contact, CONTACT_FORMS)
     N, nc = task.horizon, system.nc
     if Sigma_x is None:
         Sigma_x = propagate_covariance(system, task)
@@ -94,7 +121,7 @@ def coefficients(
         raise ValueError(
             f"Sigma_x: expected shape {(N + 1, system.nx, system.nx)}, got {Sigma_x.shape}"
         )
-    ps = psi(system, task, Sigma_x)
+    ps = y_std(system, task, Sigma_x)
     mult = risk_multipliers(task, nc)
     G, b, _, active = task.constraint_arrays()
     kappa = np.sqrt(np.clip(np.einsum("li,kij,lj->lk", G, Sigma_x, G), 0.0, None))

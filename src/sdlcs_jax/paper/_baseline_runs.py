@@ -15,9 +15,8 @@ import numpy as np
 from .. import systems
 from .._plan import Plan
 from .._simulate import Trajectory, simulate
-from ._nlp import plan_ccc, plan_erm
-
-PAPER_BETAS = (1e3, 1e4, 1e5)
+from ..planners import plan_ccc, plan_erm
+from ._tables import PAPER_BETAS
 
 
 class ReplayCheck(NamedTuple):

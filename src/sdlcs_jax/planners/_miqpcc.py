@@ -1,0 +1,247 @@
+r"""The MIQP planners: `MIQPCC` (the paper's) and `Nominal` (the same problem without
+uncertainty), their one settings object `MIQPSettings`, and the functions `plan_miqpcc` and
+`plan_nominal`.
+
+Nothing here imports cvxpy: `plan` loads the solver layers (`sdlcs_jax.planners.miqp`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+from typing import Any, ClassVar
+
+import equinox as eqx
+import numpy as np
+
+from .._lcs import SDLCS
+from .._options import CONTACT_FORMS, SIGMA_X_MODES, Contact, Method, SigmaX, check_choice
+from .._plan import Plan
+from .._task import Task
+from ._interface import AbstractPlanner
+
+__all__ = ["MIQPCC", "MIQPSettings", "Nominal", "plan_miqpcc", "plan_nominal"]
+
+
+class MIQPSettings(eqx.Module):
+    r"""How to solve one MIQP: the solver, its limits, the bound tightening, the warm start,
+    the contact form and the polish. Validated when made; every MIQP planner holds one.
+
+    Arguments:
+        solver: a cvxpy MIQP solver ("SCIP", default; "GUROBI", "CPLEX", ... if installed).
+        time_limit: solver seconds in all (None: no limit); at the limit the best point found
+            is returned with its gap (status "time_limit"), or `NoIncumbentError` if none.
+        mip_gap: the relative gap at which the solver stops (status "optimal").
+        tighten: replace the constant big-M by valid per-(k, i) bounds from the LP relaxation
+            (same optimum, tighter relaxation); False keeps the paper's constant M.
+        tighten_rounds: LP rounds of the tightening.
+        warm_start: True: a first solve of at most `warm_start_time` seconds; if it does not
+            prove optimality, its incumbent's cost bounds the inputs of every optimum
+            ($u_k^\top R u_k \le J$), the big-M is tightened again and a second solve starts
+            from the incumbent. A `Plan`: its point (where feasible here) is the incumbent.
+            False: one solve.
+        warm_start_time: seconds of the first solve.
+        contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
+            "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
+            noise-free replay follows the plan; the contact mode's chance constraint is
+            dropped, the no-contact mode keeps its margin).
+        polish: a QP solver that re-solves the final mode sequence's QP (an exactly feasible
+            point; big-M rows leak within the MIP solver's integrality tolerance); None keeps
+            the MIP solver's point.
+        verbose: the solver's log.
+        options: passed to `cvxpy.Problem.solve` (e.g. `{"scip_params": {...}}`).
+    """
+
+    solver: str = "SCIP"
+    time_limit: float | None = None
+    mip_gap: float = 1e-4
+    tighten: bool = True
+    tighten_rounds: int = 2
+    warm_start: bool | Plan = True
+    warm_start_time: float = 0.25
+    contact: Contact = "paper"
+    polish: str | None = "CLARABEL"
+    verbose: bool = False
+    options: dict[str, Any] = eqx.field(default_factory=dict, converter=dict)
+
+    def __check_init__(self):
+        check_choice("contact", self.contact, CONTACT_FORMS)
+        if self.time_limit is not None and not self.time_limit > 0:
+            raise ValueError(
+                f"time_limit: expected a positive number of seconds, got {self.time_limit!r}"
+            )
+        if not 0 <= self.mip_gap < 1:
+            raise ValueError(f"mip_gap: expected a relative gap in [0, 1), got {self.mip_gap!r}")
+        if not isinstance(self.warm_start, (bool, Plan)):
+            raise TypeError(
+                f"warm_start: expected True, False or a Plan, got {type(self.warm_start)}"
+            )
+
+
+#: The keyword names of `MIQPSettings` (the rest of a `plan_miqpcc` call goes to `options`).
+_SETTING_NAMES = tuple(f.name for f in dataclasses.fields(MIQPSettings) if f.name != "options")
+
+
+def _solve_settings(
+    settings: MIQPSettings | None, keywords: dict[str, Any], owner: str
+) -> MIQPSettings:
+    if settings is None:
+        return MIQPSettings(**keywords)
+    if keywords:
+        raise TypeError(f"{owner}: give the settings as `settings` or as keywords, not both")
+    return settings
+
+
+class MIQPCC(AbstractPlanner):
+    r"""The paper's MIQPCC, solved with an MIQP solver through cvxpy.
+
+    Arguments:
+        settings: how to solve each MIQP (`MIQPSettings`); or give its fields as keywords,
+            `MIQPCC(time_limit=60)`.
+        sigma_x: "paper" (default): the paper's state covariance, which treats $\lambda$ as
+            deterministic (assumption 2). "modes": the covariance along the plan's own contact
+            modes, with the contact forces' response to the state
+            (`propagate_covariance_along_modes`); the problem is re-solved with it until the
+            modes repeat (the covariance depends on the modes, so this is a fixed point, not
+            one MIQP). It keeps the plan's promise where the paper's covariance is too narrow:
+            with `contact="lcp"`, the cartpole at Delta = 0.02 gives 0.045 with "paper" and
+            1.2e-4 with "modes" (docs/planner.md). It is a linearisation in the planned
+            modes: for stiff contacts whose samples switch modes (the dual manipulators) it
+            over-predicts the spread and can make the problem infeasible. Each re-plan gets
+            `time_limit`; the plan's `solve_time` is their sum, `settings["sigma_x_iterations"]`
+            their count, and `settings["sigma_x_paper_steps"]` the steps whose contact set
+            has a singular F (sticking friction), where the paper's propagation is kept.
+        sigma_x_iterations: the most re-plans; `PlanningError` if the modes have not settled.
+
+    `plan` returns a `Plan` with method "miqpcc"; `plan.settings` records every setting, the
+    number of tightening LPs, the forced modes, each solver stage and the planner's wall time.
+    It raises `InfeasibleError` where the pre-check (before any solver runs), the LP
+    relaxation or the solver proved the problem infeasible (`err.diagnosis` lists the
+    pre-check's findings), `SolverMissingError` where `solver` is not installed or cannot
+    take an MIQP, and `NoIncumbentError` where the time limit passed before any feasible
+    point was found.
+    """
+
+    settings: MIQPSettings
+    sigma_x: SigmaX
+    sigma_x_iterations: int
+    method: ClassVar[Method] = "miqpcc"
+
+    def __init__(
+        self,
+        settings: MIQPSettings | None = None,
+        *,
+        sigma_x: SigmaX = "paper",
+        sigma_x_iterations: int = 5,
+        **solve_settings: Any,
+    ):
+        # checked first: the covariance model is the planner's own choice
+        check_choice("sigma_x", sigma_x, SIGMA_X_MODES)
+        if isinstance(sigma_x_iterations, bool) or not (
+            isinstance(sigma_x_iterations, int) and sigma_x_iterations >= 1
+        ):
+            raise ValueError(
+                f"sigma_x_iterations: expected a positive integer, got {sigma_x_iterations!r}"
+            )
+        self.settings = _solve_settings(settings, solve_settings, "MIQPCC")
+        self.sigma_x = sigma_x
+        self.sigma_x_iterations = sigma_x_iterations
+
+    def plan(self, system: SDLCS, task: Task) -> Plan:
+        from .miqp import solve_along_modes, solve_miqp
+
+        if self.sigma_x == "paper":
+            return solve_miqp(system, task, self.settings, method="miqpcc")
+        return solve_along_modes(system, task, self.settings, self.sigma_x_iterations)
+
+
+class Nominal(AbstractPlanner):
+    r"""The deterministic (noise-free) contact-implicit plan: the MIQPCC without uncertainty.
+
+    The same problem as `MIQPCC` on `system.deterministic()` with $\Sigma_0 = 0$: then
+    $\psi = \kappa = 0$, contact keeps $0 \le \bar y \le \epsilon$ and no contact
+    $\bar y \ge \epsilon$. The plan (method "nominal") is stored with the real `system` and
+    `task` so that a verifier judges it under the real uncertainty (its `Sigma_x` and `psi`
+    are the zeros it was planned with).
+
+    Arguments:
+        settings: how to solve the MIQP (`MIQPSettings`), or its fields as keywords.
+    """
+
+    settings: MIQPSettings
+    method: ClassVar[Method] = "nominal"
+
+    def __init__(self, settings: MIQPSettings | None = None, **solve_settings: Any):
+        self.settings = _solve_settings(settings, solve_settings, "Nominal")
+
+    def plan(self, system: SDLCS, task: Task) -> Plan:
+        from .miqp import solve_miqp
+
+        nx = system.nx
+        return solve_miqp(
+            system.deterministic(),
+            task.replace(Sigma0=np.zeros((nx, nx))),
+            self.settings,
+            method="nominal",
+            plan_system=system,
+            plan_task=task,
+        )
+
+
+def _split(keywords: dict[str, Any], own: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A `plan_*` call's keywords: the settings by name, every other keyword into `options`."""
+    known = {k: v for k, v in keywords.items() if k in _SETTING_NAMES or k in own}
+    extra = {k: v for k, v in keywords.items() if k not in known}
+    return {**known, "options": extra} if extra else known
+
+
+def plan_miqpcc(system: SDLCS, task: Task, **settings: Any) -> Plan:
+    """Plan with the paper's MIQPCC: `MIQPCC(**settings).plan(system, task)`.
+
+    Arguments:
+        system: the SDLCS.
+        task: the task; `task.sigma_y` picks the reading of $\\Sigma_y$.
+        settings: the fields of `MIQPSettings` (solver, time_limit, mip_gap, tighten,
+            tighten_rounds, warm_start, warm_start_time, contact, polish, verbose) and of
+            `MIQPCC` (sigma_x, sigma_x_iterations); any other keyword is passed to
+            `cvxpy.Problem.solve` (e.g. `scip_params={...}`).
+
+    Returns:
+        A `Plan` with method "miqpcc" (see `MIQPCC`, `MIQPSettings`).
+    """
+    return MIQPCC(**_split(settings, ("sigma_x", "sigma_x_iterations"))).plan(system, task)
+
+
+def plan_nominal(system: SDLCS, task: Task, **settings: Any) -> Plan:
+    """The noise-free contact-implicit plan: `Nominal(**settings).plan(system, task)`.
+
+    Arguments:
+        system, task: what to plan for (the plan is stored with them).
+        settings: the fields of `MIQPSettings`; any other keyword is passed to
+            `cvxpy.Problem.solve`.
+
+    Returns:
+        A `Plan` with method "nominal" (see `Nominal`).
+    """
+    return Nominal(**_split(settings)).plan(system, task)
+
+
+def _signature(*params: inspect.Parameter) -> inspect.Signature:
+    """`(system, task, *, <the settings' fields>, **options)`: for `help` and editors."""
+    fields = [
+        inspect.Parameter(f.name, inspect.Parameter.KEYWORD_ONLY, default=f.default)
+        for f in dataclasses.fields(MIQPSettings)
+        if f.name != "options"
+    ]
+    head = [
+        inspect.Parameter(n, inspect.Parameter.POSITIONAL_OR_KEYWORD) for n in ("system", "task")
+    ]
+    tail = [inspect.Parameter("options", inspect.Parameter.VAR_KEYWORD)]
+    return inspect.Signature(head + fields + list(params) + tail, return_annotation=Plan)
+
+
+plan_miqpcc.__signature__ = _signature(  # type: ignore[attr-defined]
+    inspect.Parameter("sigma_x", inspect.Parameter.KEYWORD_ONLY, default="paper"),
+    inspect.Parameter("sigma_x_iterations", inspect.Parameter.KEYWORD_ONLY, default=5),
+)
+plan_nominal.__signature__ = _signature()  # type: ignore[attr-defined]

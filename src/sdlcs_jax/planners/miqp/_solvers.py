@@ -1,0 +1,219 @@
+"""The MIQP solver adapter: one `solve(problem, ...)` over every cvxpy MIQP solver.
+
+It owns what differs between the solvers (the names of their time and gap options, how each
+reports its status, gap and dual bound) and maps the outcome to one vocabulary, `SolveInfo`:
+status "optimal", "time_limit", "infeasible", ... SCIP runs through `WarmSCIP`, which takes a
+start solution and keeps the model for the status when cvxpy raises.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+import warnings
+from typing import Any
+
+import cvxpy as cp
+import numpy as np
+
+from ..._errors import PlanningError, SolverMissingError
+from ._scip import WarmSCIP
+
+__all__ = ["MIQP_SOLVERS", "SolveInfo", "check_solver", "relative_gap", "solve"]
+
+#: cvxpy solvers that take a mixed-integer QP (through SOC or a QP interface) -> pip package.
+MIQP_SOLVERS = {
+    "SCIP": "pyscipopt",
+    "GUROBI": "gurobipy",
+    "CPLEX": "cplex",
+    "XPRESS": "xpress",
+    "MOSEK": "Mosek",
+    "COPT": "coptpy",
+}
+
+#: solver -> (the `problem.solve` keyword that holds its parameters, or None for top-level
+#: keywords; its relative-gap option; its time-limit option).
+_OPTION_NAMES: dict[str, tuple[str | None, str, str]] = {
+    "SCIP": ("scip_params", "limits/gap", "limits/time"),
+    "GUROBI": (None, "MIPGap", "TimeLimit"),
+    "COPT": (None, "RelGap", "TimeLimit"),
+    "CPLEX": ("cplex_params", "mip.tolerances.mipgap", "timelimit"),
+    "MOSEK": ("mosek_params", "MSK_DPAR_MIO_TOL_REL_GAP", "MSK_DPAR_MIO_MAX_TIME"),
+    "XPRESS": (None, "miprelstop", "timelimit"),
+}
+
+#: SCIP's status words in the plan's vocabulary ("gaplimit": the gap reached `mip_gap`).
+_SCIP_STATUS = {
+    "optimal": "optimal",
+    "gaplimit": "optimal",
+    "timelimit": "time_limit",
+    "infeasible": "infeasible",
+    "unbounded": "unbounded",
+    "inforunbd": "infeasible_or_unbounded",
+    "nodelimit": "node_limit",
+    "totalnodelimit": "node_limit",
+    "userinterrupt": "interrupted",
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SolveInfo:
+    """What the solver reported: status ("optimal", "time_limit", ...), gap, seconds."""
+
+    status: str
+    gap: float
+    solve_time: float
+    solver: str
+    nodes: int | None = None
+    dual_bound: float | None = None
+
+
+def _solver_options(name: str, time_limit: float | None, mip_gap: float) -> dict[str, Any]:
+    if name not in _OPTION_NAMES:
+        return {}
+    container, gap_key, time_key = _OPTION_NAMES[name]
+    opts: dict[str, Any] = {gap_key: float(mip_gap)}
+    if time_limit is not None:
+        opts[time_key] = float(time_limit)
+    return opts if container is None else {container: opts}
+
+
+def check_solver(solver: str) -> str:
+    """The cvxpy name of `solver`, or `SolverMissingError` saying what to install."""
+    name = str(solver).upper()
+    installed = cp.installed_solvers()
+    usable = [s for s in MIQP_SOLVERS if s in installed]
+    if name not in MIQP_SOLVERS:
+        raise SolverMissingError(
+            f"solver {solver!r} cannot solve a mixed-integer QP through cvxpy; use one of "
+            f"{', '.join(usable) or 'none installed'} (MIQP solvers: "
+            + ", ".join(f"{s} via pip install {p}" for s, p in MIQP_SOLVERS.items())
+            + ")"
+        )
+    if name not in installed:
+        raise SolverMissingError(
+            f"solver {name} is not installed: pip install {MIQP_SOLVERS[name]}"
+            + (f" (installed MIQP solvers: {', '.join(usable)})" if usable else "")
+        )
+    return name
+
+
+def relative_gap(primal: float, dual: float) -> float:
+    r"""$|p - d| / |p|$: the gap relative to the incumbent's cost (Gurobi's definition).
+
+    Finite (at most 1 for $0 \le d \le p$) where SCIP's own $|p - d| / \min(|p|, |d|)$ is
+    infinite while the dual bound is still 0; never larger than SCIP's, so SCIP stopping at
+    `limits/gap` = g implies a gap here of at most g.
+    """
+    if not (np.isfinite(primal) and np.isfinite(dual)):
+        return float("inf")
+    diff = abs(primal - dual)
+    if diff <= 1e-12 * max(1.0, abs(primal)):
+        return 0.0
+    return float(diff / abs(primal)) if primal != 0 else float("inf")
+
+
+def _scip_status(model) -> tuple[str, float, int | None, float, float]:
+    """(plan status, relative gap, nodes, primal bound, dual bound) of a solved SCIP model."""
+    scip_status = model.getStatus()
+    status = _SCIP_STATUS.get(scip_status, scip_status)
+    nodes = int(model.getNNodes())
+    if model.getNSols() == 0:
+        return status, float("inf"), nodes, float("inf"), float(model.getDualbound())
+    primal, dual = float(model.getPrimalbound()), float(model.getDualbound())
+    return status, relative_gap(primal, dual), nodes, primal, dual
+
+
+def _generic_status(problem: cp.Problem, time_limit: float | None) -> str:
+    return {
+        cp.OPTIMAL: "optimal",
+        cp.OPTIMAL_INACCURATE: "time_limit" if time_limit is not None else "inaccurate",
+        cp.INFEASIBLE: "infeasible",
+        cp.UNBOUNDED: "unbounded",
+    }.get(problem.status, str(problem.status))
+
+
+def _generic_gap(problem: cp.Problem, status: str, mip_gap: float) -> float:
+    """The final gap where the solver exposes it; else the requested gap for "optimal"."""
+    extra = problem.solver_stats.extra_stats if problem.solver_stats else None
+    for attr in ("MIPGap", "mip_gap", "RelGap"):
+        value = getattr(extra, attr, None)
+        if isinstance(value, (int, float)):
+            return float(value)
+    return float(mip_gap) if status == "optimal" else float("inf")
+
+
+def solve(
+    problem: cp.Problem,
+    *,
+    solver: str = "SCIP",
+    time_limit: float | None = None,
+    mip_gap: float = 1e-4,
+    verbose: bool = False,
+    warm: bool = False,
+    options: dict[str, Any] | None = None,
+) -> SolveInfo:
+    """Solve a built problem with `solver`; map the outcome to a plan status.
+
+    Arguments:
+        problem: from `build`.
+        solver: a cvxpy MIQP solver name ("SCIP", "GUROBI", "CPLEX", ...).
+        time_limit: seconds (None: no limit).
+        mip_gap: relative MIP gap at which the solver may stop.
+        verbose: the solver's log.
+        warm: start from the variables' current values (SCIP: as a partial solution that
+            SCIP completes; other solvers: cvxpy's `warm_start`).
+        options: passed to `problem.solve` (merged with the time/gap settings; for SCIP, a
+            `scip_params` dict is merged with the limits).
+
+    Returns:
+        A `SolveInfo`. The caller reads `problem.status` for the point's availability.
+    """
+    name = check_solver(solver)
+    kwargs = _solver_options(name, time_limit, mip_gap)
+    for key, value in (options or {}).items():
+        if isinstance(value, dict) and isinstance(kwargs.get(key), dict):
+            kwargs[key] = {**kwargs[key], **value}
+        else:
+            kwargs[key] = value
+    start = time.perf_counter()
+    scip = WarmSCIP() if name == "SCIP" else None
+    with warnings.catch_warnings():
+        # cvxpy warns when a solver stops at a limit with an incumbent; the plan records it.
+        warnings.filterwarnings(
+            "ignore", message="Solution may be inaccurate", category=UserWarning
+        )
+        try:
+            problem.solve(
+                solver=scip if scip is not None else name,
+                warm_start=warm,
+                verbose=verbose,
+                **kwargs,
+            )
+        except cp.error.SolverError as err:
+            model = scip.last_model if scip is not None else None
+            if model is None or model.getNSols() > 0:
+                raise PlanningError(f"{name} failed: {err}") from err
+            # SCIP stopped without a solution (a limit, or it proved infeasibility)
+            status, gap, nodes, primal, dual = _scip_status(model)
+            return SolveInfo(
+                status=status,
+                gap=gap,
+                solve_time=float(model.getSolvingTime()),
+                solver=name,
+                nodes=nodes,
+                dual_bound=dual,
+            )
+    wall = time.perf_counter() - start
+    stats = problem.solver_stats
+    solve_time = float(stats.solve_time) if stats and stats.solve_time is not None else wall
+    dual = None
+    if scip is not None:
+        status, gap, nodes, _, dual = _scip_status(scip.last_model)
+    else:
+        status = _generic_status(problem, time_limit)
+        gap = _generic_gap(problem, status, mip_gap)
+        nodes = None
+    return SolveInfo(
+        status=status, gap=gap, solve_time=solve_time, solver=name, nodes=nodes, dual_bound=dual
+    )

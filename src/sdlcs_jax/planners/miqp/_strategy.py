@@ -1,0 +1,334 @@
+r"""The MIQP planners' strategy: what to build and solve, in which order, with which start.
+
+One MIQP (`solve_miqp`):
+
+1. the deterministic-equivalent constants and the Lemma-1 pre-check (no solver yet);
+2. bound tightening: LPs over the relaxation replace the constant big-M (still no MIP solver);
+3. a short first solve gives an incumbent; its cost bounds the inputs of every optimum, which
+   tightens the big-M further; the second solve starts from the incumbent (or a given plan's
+   point is the incumbent);
+4. the point of the final modes is polished and retrieved as the `Plan`, whose settings
+   record every choice and the `SolveStats`.
+
+`solve_along_modes` is the `sigma_x="modes"` fixed point: re-plan with the covariance along
+the last plan's modes until the modes repeat.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from typing import Any
+
+import cvxpy as cp
+import equinox as eqx
+import numpy as np
+
+from ..._covariance import propagate_covariance_along_modes
+from ..._errors import InfeasibleError, NoIncumbentError, PlanningError
+from ..._lcs import SDLCS
+from ..._plan import Plan
+from ..._task import Task
+from .._miqpcc import MIQPSettings
+from ._build import build
+from ._coefficients import Coefficients, coefficients, with_cost_cutoff
+from ._point import SolvedPoint, check_point, polish, read_point, retrieve
+from ._precheck import Diagnosis, precheck
+from ._solvers import SolveInfo, check_solver, relative_gap, solve
+from ._tighten import tighten
+
+__all__ = ["SolveStats", "Stage", "solve_along_modes", "solve_miqp"]
+
+
+class Stage(eqx.Module):
+    """One solver run: its seconds, status, gap (None where infinite), and whether it started
+    from an incumbent."""
+
+    time: float
+    status: str
+    gap: float | None
+    warm: bool
+
+    def record(self) -> dict[str, Any]:
+        return {"time": self.time, "status": self.status, "gap": self.gap, "warm": self.warm}
+
+
+class SolveStats(eqx.Module):
+    """What one MIQP solve spent: the tightening LPs and the solver stages, in order."""
+
+    tighten_lps: int = 0
+    stages: tuple[Stage, ...] = ()
+
+    @property
+    def solver_time(self) -> float:
+        return sum(s.time for s in self.stages)
+
+    def with_lps(self, count: int) -> SolveStats:
+        return SolveStats(self.tighten_lps + count, self.stages)
+
+    def with_stage(self, stage: Stage) -> SolveStats:
+        return SolveStats(self.tighten_lps, self.stages + (stage,))
+
+
+@dataclasses.dataclass(frozen=True)
+class _Problem:
+    """What every step of one solve reads: the problem, its settings, the checked solver name
+    and the pre-check's findings (for the messages of an infeasible problem)."""
+
+    system: SDLCS
+    task: Task
+    settings: MIQPSettings
+    solver: str
+    diagnosis: Diagnosis
+
+
+def _infeasible(diagnosis: Diagnosis, why: str) -> InfeasibleError:
+    summary = diagnosis.summary() if diagnosis else ""
+    message = why + (f"\n{summary}" if summary else "")
+    return InfeasibleError(message, diagnosis=diagnosis.messages)
+
+
+def _tightened(
+    p: _Problem, coef: Coefficients, stats: SolveStats
+) -> tuple[Coefficients, SolveStats]:
+    if not p.settings.tighten:
+        return coef, stats
+    coef, found = tighten(p.system, p.task, coef, rounds=p.settings.tighten_rounds)
+    stats = stats.with_lps(found.lp_count)
+    if found.relaxation_infeasible:
+        raise _infeasible(
+            p.diagnosis,
+            "the MIQPCC is infeasible: its LP relaxation (with the modes the pre-check "
+            "forced) has no feasible point",
+        )
+    if found.infeasible:
+        k, i, _ = found.impossible[-1]
+        raise _infeasible(
+            p.diagnosis,
+            "the MIQPCC is infeasible: its LP relaxation admits neither mode at step "
+            f"{k}, channel {p.system.contact_names[i]}",
+        )
+    return coef, stats
+
+
+def _run(
+    p: _Problem, coef: Coefficients, limit: float | None, start: SolvedPoint | None, stats
+) -> tuple[SolveInfo, SolvedPoint | None, SolveStats]:
+    """Build and solve once (from `start` where given); the point, if the solver has one."""
+    problem, handles = build(p.system, p.task, coef)
+    if start is not None:
+        handles.u.value, handles.x.value, handles.lam.value = start.u, start.x, start.lam
+        handles.z.value = start.z.astype(np.float64)
+    s = p.settings
+    info = solve(
+        problem,
+        solver=p.solver,
+        time_limit=limit,
+        mip_gap=s.mip_gap,
+        verbose=s.verbose,
+        warm=start is not None,
+        options=s.options,
+    )
+    gap = info.gap if np.isfinite(info.gap) else None
+    stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
+    if info.status in ("infeasible", "infeasible_or_unbounded"):
+        raise _infeasible(p.diagnosis, f"{p.solver}: the MIQPCC is infeasible ({info.status})")
+    has_point = problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and (
+        handles.u.value is not None
+    )
+    return info, (read_point(problem, handles, info) if has_point else None), stats
+
+
+def _polished(p: _Problem, coef: Coefficients, point: SolvedPoint) -> SolvedPoint:
+    """The polished point of the modes (exactly feasible; its cost can exceed the solver's by
+    what the big-M leak bought); the solver's own point where polishing fails."""
+    if p.settings.polish is not None:
+        polished = polish(p.system, p.task, coef, point.z, solver=p.settings.polish)
+        if polished is not None:
+            return polished
+    return point
+
+
+def _remaining(settings: MIQPSettings, stats: SolveStats) -> float | None:
+    limit = settings.time_limit
+    return None if limit is None else max(limit - stats.solver_time, 1e-3)
+
+
+def _incumbent_from_plan(
+    system: SDLCS, task: Task, coef: Coefficients, plan: Plan
+) -> SolvedPoint | None:
+    """A given plan as a start point, where it is feasible for this problem (else None)."""
+    if tuple(plan.u.shape) != (task.horizon, system.nu) or plan.lam.shape != coef.psi.shape:
+        return None
+    point = SolvedPoint.of_plan(task, plan)
+    try:
+        check_point(system, task, coef, point)
+    except PlanningError:
+        return None
+    return point
+
+
+def solve_miqp(
+    system: SDLCS,
+    task: Task,
+    settings: MIQPSettings,
+    *,
+    method: str,
+    Sigma_x: np.ndarray | None = None,
+    plan_system: SDLCS | None = None,
+    plan_task: Task | None = None,
+) -> Plan:
+    """Plan by one MIQP (steps 1-4 of the module docstring).
+
+    Arguments:
+        system, task: the problem solved.
+        settings: how to solve it.
+        method: the plan's method ("miqpcc", "nominal").
+        Sigma_x: the state covariances to use (default: the paper's propagation).
+        plan_system, plan_task: what the plan is for (default: `system`, `task`).
+    """
+    name = check_solver(settings.solver)
+    t_start = time.perf_counter()
+
+    # 1. constants and the Lemma-1 pre-check: no solver has run yet
+    coef = coefficients(system, task, contact=settings.contact, Sigma_x=Sigma_x)
+    diagnosis = precheck(system, task, coef=coef)
+    if diagnosis.infeasible:
+        raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")
+    coef = coef.replace(forced=diagnosis.forced)
+    p = _Problem(system, task, settings, name, diagnosis)
+
+    # 2. bound tightening (LPs over the relaxation; still no MIP solver)
+    coef, stats = _tightened(p, coef, SolveStats())
+
+    # 3. solve: a short first solve gives an incumbent whose cost tightens the big-M further
+    info: SolveInfo | None = None
+    point: SolvedPoint | None = None
+    incumbent: SolvedPoint | None = None
+    used_plan = False
+    if isinstance(settings.warm_start, Plan):
+        incumbent = _incumbent_from_plan(system, task, coef, settings.warm_start)
+        used_plan = incumbent is not None
+    elif settings.warm_start:
+        first = settings.warm_start_time
+        if settings.time_limit is not None:
+            first = min(first, settings.time_limit)
+        info, point, stats = _run(p, coef, first, None, stats)
+        if point is not None:
+            point = _polished(p, coef, point)
+            incumbent = None if info.status == "optimal" else point
+    limit = settings.time_limit
+    out_of_time = limit is not None and stats.solver_time >= limit
+    if incumbent is not None and not out_of_time:
+        coef, stats = _tightened(p, with_cost_cutoff(coef, task, incumbent.objective), stats)
+        info, found, stats = _run(p, coef, _remaining(settings, stats), incumbent, stats)
+        point = _polished(p, coef, found) if found is not None else incumbent
+    elif point is None and not out_of_time:
+        info, point, stats = _run(p, coef, _remaining(settings, stats), None, stats)
+        point = _polished(p, coef, point) if point is not None else None
+    if point is None:
+        if info is not None and info.status == "time_limit":
+            raise NoIncumbentError(
+                f"{name} reached the time limit ({limit} s) without a feasible point; "
+                "raise time_limit"
+            )
+        raise PlanningError(f"{name} ended with status {info.status if info else None!r}")
+
+    # 4. the gap of the point returned (its polished cost against the final dual bound)
+    gap = info.gap
+    if info.dual_bound is not None and abs(info.dual_bound) < 1e19:
+        gap = relative_gap(point.objective, max(min(info.dual_bound, point.objective), 0.0))
+    info = dataclasses.replace(info, solve_time=stats.solver_time, gap=gap)
+    record = _settings_record(
+        task,
+        settings,
+        coef,
+        info,
+        stats,
+        method=method,
+        given_sigma_x=Sigma_x is not None,
+        used_plan=used_plan,
+        seconds=time.perf_counter() - t_start,
+    )
+    return retrieve(
+        system,
+        task,
+        coef,
+        point,
+        info,
+        method=method,
+        settings=record,
+        plan_system=plan_system,
+        plan_task=plan_task,
+    )
+
+
+def _settings_record(
+    task: Task,
+    s: MIQPSettings,
+    coef: Coefficients,
+    info: SolveInfo,
+    stats: SolveStats,
+    *,
+    method: str,
+    given_sigma_x: bool,
+    used_plan: bool,
+    seconds: float,
+) -> dict[str, Any]:
+    """What the plan file records of the settings and the solve (JSON-compatible)."""
+    return {
+        "sigma_y": task.sigma_y,
+        "sigma_x": "given" if given_sigma_x else "paper",
+        "big_m": "tightened" if s.tighten else "constant",
+        "big_m_value": task.big_m,
+        "tighten": bool(s.tighten),
+        "tighten_rounds": int(s.tighten_rounds) if s.tighten else 0,
+        "tighten_lps": int(stats.tighten_lps),
+        "forced_modes": int(np.count_nonzero(coef.forced >= 0)),
+        "warm_start": "plan" if isinstance(s.warm_start, Plan) else bool(s.warm_start),
+        "warm_start_used": bool(used_plan or len(stats.stages) > 1),
+        "warm_start_time": float(s.warm_start_time),
+        "cost_cutoff": coef.cost_cutoff,
+        "contact": s.contact,
+        "polish": s.polish,
+        "time_limit": None if s.time_limit is None else float(s.time_limit),
+        "mip_gap": float(s.mip_gap),
+        "solver_options": json.loads(json.dumps(s.options, default=str)),
+        "stages": [stage.record() for stage in stats.stages],
+        "nodes": info.nodes,
+        "dual_bound": None if info.dual_bound is None else float(info.dual_bound),
+        "planner_time": float(seconds),
+        "uncertainty": "removed" if method == "nominal" else "as modelled",
+    }
+
+
+def solve_along_modes(system: SDLCS, task: Task, settings: MIQPSettings, iterations: int) -> Plan:
+    """`sigma_x="modes"`: the paper's plan, then re-plans with the covariance along the last
+    plan's modes (`propagate_covariance_along_modes`) until the modes repeat.
+
+    Raises:
+        PlanningError: the modes have not settled in `iterations` re-plans.
+    """
+    plans = [solve_miqp(system, task, settings, method="miqpcc")]
+    for iteration in range(1, iterations + 1):
+        Sx, fallback = propagate_covariance_along_modes(
+            system, task, plans[-1].z, return_fallback=True
+        )
+        plans.append(solve_miqp(system, task, settings, method="miqpcc", Sigma_x=Sx))
+        if np.array_equal(plans[-1].z, plans[-2].z):
+            times = [float(p.solve_time) for p in plans]
+            record = {
+                **plans[-1].settings,
+                "sigma_x": "modes",
+                "sigma_x_iterations": iteration,
+                "sigma_x_paper_steps": fallback,
+                "sigma_x_solve_times": times,
+            }
+            return plans[-1].replace(solve_time=sum(times), settings=record)
+    changed = [int(np.count_nonzero(b.z != a.z)) for a, b in zip(plans, plans[1:], strict=False)]
+    raise PlanningError(
+        f"sigma_x='modes': the plan's contact modes did not settle in {iterations} "
+        f"re-plans (modes changed per re-plan: {changed}); raise sigma_x_iterations or use "
+        "sigma_x='paper'"
+    )

@@ -57,7 +57,7 @@ def _drop(seq: tuple[int, ...], a: int) -> tuple[int, ...]:
     return seq[:a] + seq[a + 1 :]
 
 
-class _Plan:
+class _Minors:
     """Everything about the enumeration that depends only on n and the zero pattern."""
 
     def __init__(self, n: int, zeros: frozenset[tuple[int, int]]):
@@ -166,8 +166,8 @@ class _Plan:
 
 
 @functools.lru_cache(maxsize=64)
-def _plan(n: int, zeros: frozenset[tuple[int, int]]) -> _Plan:
-    return _Plan(n, zeros)
+def _minors(n: int, zeros: frozenset[tuple[int, int]]) -> _Minors:
+    return _Minors(n, zeros)
 
 
 class Enumeration(AbstractLCPSolver):
@@ -218,25 +218,25 @@ class Enumeration(AbstractLCPSolver):
         # every basis mask of its lanes) must stay in cache.
         return 1024 if n <= 3 else 512
 
-    def _plan(self, n: int) -> _Plan:
+    def _minors(self, n: int) -> _Minors:
         if n > MAX_N:
             raise ValueError(f"Enumeration: n = {n} > {MAX_N}; use Lemke() for large LCPs")
         zeros = frozenset((int(i), int(j)) for i, j in self.zeros)
         bad = [z for z in zeros if not (0 <= z[0] < n and 0 <= z[1] < n)]
         if bad:
             raise ValueError(f"Enumeration.zeros: entries {sorted(bad)} outside a {n}x{n} F")
-        return _plan(n, zeros)
+        return _minors(n, zeros)
 
     def init(self, F: Float[Array, " n n *batch"]) -> dict[str, Any]:
         n = F.shape[0]
-        plan = self._plan(n)
+        minors = self._minors(n)
         fb = F.shape[2:]
         col = (slice(None),) + (None,) * len(fb)  # a static per-row vector against F's batch
         F_ext = jnp.concatenate([F.reshape(n * n, *fb), jnp.zeros((1, *fb), F.dtype)])
         one = jnp.ones((1, *fb), F.dtype)
         zero = jnp.zeros((1, *fb), F.dtype)
         prev, levels = one, []
-        for f_idx, s_idx, sign in plan.level_arrays:
+        for f_idx, s_idx, sign in minors.level_arrays:
             prev_ext = jnp.concatenate([prev, zero])
             value = jnp.zeros((f_idx.shape[1], *fb), F.dtype)
             for a in range(f_idx.shape[0]):
@@ -246,24 +246,24 @@ class Enumeration(AbstractLCPSolver):
             (prev,) = lax.optimization_barrier((value,))
             levels.append(prev)
         table = jnp.concatenate([one, *levels, zero])
-        det = table[plan.det_rows]
+        det = table[minors.det_rows]
         absF = jnp.abs(F)
         hadamard = []
-        for T in plan.hadamard_sets:
+        for T in minors.hadamard_sets:
             h = jnp.ones(fb, F.dtype)
             for i in T:
-                h = h * sum(absF[i, j] for j in T if (i, j) not in plan.zeros)
+                h = h * sum(absF[i, j] for j in T if (i, j) not in minors.zeros)
             hadamard.append(h)
         ok = jnp.abs(det) > self.pivot_tol * jnp.stack(hadamard)
         pattern_ok = jnp.ones(fb, bool)
-        for i, j in sorted(plan.zeros):
+        for i, j in sorted(minors.zeros):
             pattern_ok = pattern_ok & (F[i, j] == 0)
         return dict(F=F, table=table, det=det, ok=ok, pattern_ok=pattern_ok, f_scale=f_scale(F))
 
     def compute(self, state: dict[str, Any], q: Float[Array, " n *batch"]) -> Solution:
         F, table, det, ok = state["F"], state["table"], state["det"], state["ok"]
         n = F.shape[0]
-        plan = self._plan(n)
+        minors = self._minors(n)
         batch = batch_shape(F, q)
         col = (slice(None),) + (None,) * len(batch)
         qs = q_scale(q)
@@ -272,9 +272,9 @@ class Enumeration(AbstractLCPSolver):
 
         # Stage 1: every non-zero N(T, t), an inner product of minors with q.
         q_ext = jnp.concatenate([q, jnp.zeros((1, *q.shape[1:]), q.dtype)])
-        N = jnp.zeros((plan.N_coef.shape[1], *batch), q.dtype)
+        N = jnp.zeros((minors.N_coef.shape[1], *batch), q.dtype)
         for a in range(n):
-            N = N + plan.N_sign[a][col] * table[plan.N_coef[a]] * q_ext[plan.N_q[a]]
+            N = N + minors.N_sign[a][col] * table[minors.N_coef[a]] * q_ext[minors.N_q[a]]
         # XLA copies cheap elementwise producers into every consumer; each barrier
         # materialises a stage once (in cache, for a chunk) instead.
         (N,) = lax.optimization_barrier((N,))
@@ -283,21 +283,21 @@ class Enumeration(AbstractLCPSolver):
         N_ext = jnp.concatenate([N, jnp.zeros((1, *batch), q.dtype)])
         sgn = jnp.sign(det)[:, None]
         absdet = jnp.abs(det)[:, None]
-        V = N_ext[plan.V_index] * (plan.V_sign[(...,) + (None,) * len(batch)] * sgn)
-        is_lam = plan.is_lam[(...,) + (None,) * len(batch)]
+        V = N_ext[minors.V_index] * (minors.V_sign[(...,) + (None,) * len(batch)] * sgn)
+        is_lam = minors.is_lam[(...,) + (None,) * len(batch)]
         thr = jnp.where(is_lam, thr_lam[None, None], thr_y[None, None]) * absdet
         feasible = (V >= -thr).all(axis=1) & ok
         (V, feasible) = lax.optimization_barrier((V, feasible))
 
         # Stage 3: the most preferred feasible basis and its values.
-        feasible_o = feasible[plan.order]
+        feasible_o = feasible[minors.order]
         first = jnp.argmax(feasible_o, axis=0)
         found = feasible_o.any(axis=0)
-        pick = (jnp.arange(len(plan.order))[col] == first[None]) & found[None]
-        V_o = V[plan.order]
+        pick = (jnp.arange(len(minors.order))[col] == first[None]) & found[None]
+        V_o = V[minors.order]
         z_num = jnp.where(pick[:, None], V_o, 0.0).sum(axis=0)
-        dsel = jnp.where(pick, absdet[plan.order, 0], 0.0).sum(axis=0)
-        msel = jnp.where(pick, plan.masks[col], 0).sum(axis=0)
+        dsel = jnp.where(pick, absdet[minors.order, 0], 0.0).sum(axis=0)
+        msel = jnp.where(pick, minors.masks[col], 0).sum(axis=0)
         z = jnp.maximum(z_num / jnp.where(found, dsel, 1.0)[None], 0.0)
         bits = ((msel[None] >> np.arange(n, dtype=np.int32)[col]) & 1).astype(bool)
         lam = jnp.where(bits, z, 0.0)
@@ -307,7 +307,7 @@ class Enumeration(AbstractLCPSolver):
         pattern_ok = state["pattern_ok"]
         # Nothing feasible: no solution exists if every basis was usable (guard passed);
         # otherwise one may sit at a basis the guard rejected.
-        every_basis = ok.all(axis=0) if plan.all_bases_possible else False
+        every_basis = ok.all(axis=0) if minors.all_bases_possible else False
         failed = jnp.where(every_basis, code(RESULTS.secondary_ray), code(RESULTS.singular))
         codes = jnp.where(found, code(RESULTS.successful), failed)
         codes = jnp.where(pattern_ok, codes, code(RESULTS.wrong_structure))
@@ -318,12 +318,12 @@ class Enumeration(AbstractLCPSolver):
         y = jnp.where(good, y, jnp.where(finite[None], q, jnp.nan))
 
         if self.count:
-            w = np.where(plan.is_lam, _projection_weights(n)[None], 0.0)
+            w = np.where(minors.is_lam, _projection_weights(n)[None], 0.0)
             p = (V * w[(...,) + (None,) * len(batch)]).sum(axis=1) / jnp.where(
                 ok, absdet[:, 0], 1.0
             )
             num_sol = _count_distinct(
-                feasible[plan.order], p[plan.order], _COUNT_TOL * qs / state["f_scale"]
+                feasible[minors.order], p[minors.order], _COUNT_TOL * qs / state["f_scale"]
             )
             num_sol = jnp.where(finite & pattern_ok, num_sol, 0)
         else:

@@ -249,12 +249,12 @@ def test_plan_bad_option_exit_2_one_line(capsys, tmp_path, extra, option, messag
 
 def test_plan_value_error_from_planner_is_usage_error(monkeypatch, capsys, tmp_path):
     # options the parser cannot judge alone still end as one line and exit status 2
-    import sdlcs_jax._planning
+    import sdlcs_jax.planners
 
     def refuse(*args, **kwargs):
         raise ValueError("contact: expected paper or lcp, got 'x'")
 
-    monkeypatch.setattr(sdlcs_jax._planning, "make_plan", refuse)
+    monkeypatch.setattr(sdlcs_jax.planners, "make_plan", refuse)
     out = tmp_path / "p.json"
     assert main(["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(out)]) == 2
     assert capsys.readouterr().err == "sdlcs plan: error: contact: expected paper or lcp, got 'x'\n"
@@ -315,13 +315,13 @@ def test_verify_quiet_suppresses_progress(plan_dir, capsys, monkeypatch):
 
 @pytest.mark.parametrize("quiet", [False, True])
 def test_paper_plans_quiet(monkeypatch, capsys, tmp_path, quiet):
-    import sdlcs_jax._compare
+    import sdlcs_jax.paper
 
     def fake_write(out_dir, system_names, methods, *, contacts, time_limit, log):
         log(f"{out_dir}/x.json: status=optimal")
         return []
 
-    monkeypatch.setattr(sdlcs_jax._compare, "write_paper_plans", fake_write)
+    monkeypatch.setattr(sdlcs_jax.paper, "write_paper_plans", fake_write)
     argv = ["paper-plans", "--out", str(tmp_path), "--systems", "sliding_box"]
     assert main(argv + ["--quiet"] * quiet) == 0
     out = capsys.readouterr().out

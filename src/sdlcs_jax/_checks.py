@@ -32,9 +32,10 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 from ._errors import SDLCSError
+from ._options import EVENTS, FAMILYWISE, Events, Familywise, check_choice
 from ._sequential import FAIL, INCONCLUSIVE, PASS
 
 if TYPE_CHECKING:  # the verifier (and JAX) load only when checks run
@@ -45,8 +46,6 @@ MAX_SEED = 2**63 - 1
 MAX_SAMPLES = 10**12
 DEFAULT_BUDGET = 200_000
 VERDICTS = (PASS, FAIL, INCONCLUSIVE)
-FAMILYWISE = ("none", "bonferroni")
-Familywise = Literal["none", "bonferroni"]
 _KEYS = {"plan", "delta", "confidence", "max_samples", "seed", "events", "expect", "note"}
 
 
@@ -64,7 +63,7 @@ class CheckSpec:
     confidence: float = 0.95
     max_samples: int = DEFAULT_BUDGET
     seed: int = 0
-    events: str = "all"
+    events: Events = "all"
     note: str = ""
 
 
@@ -139,8 +138,8 @@ def _spec(path: Path, i: int, c: dict) -> CheckSpec:
         v = c.get(key, 0.5)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
             raise ChecksFileError(f"{where}.{key}: expected a number in (0, 1)")
-    if c.get("events", "all") not in ("all", "terminal"):
-        raise ChecksFileError(f"{where}.events: expected 'all' or 'terminal'")
+    if c.get("events", "all") not in EVENTS:
+        raise ChecksFileError(f"{where}.events: expected one of {EVENTS}")
     if not isinstance(c.get("note", ""), str):
         raise ChecksFileError(f"{where}.note: expected a string")
     return CheckSpec(
@@ -155,10 +154,9 @@ def _spec(path: Path, i: int, c: dict) -> CheckSpec:
     )
 
 
-def corrected_confidence(confidence: float, entries: int, familywise: str) -> float:
+def corrected_confidence(confidence: float, entries: int, familywise: Familywise) -> float:
     """The per-entry confidence that gives the file `confidence` family-wise (see above)."""
-    if familywise not in FAMILYWISE:
-        raise ValueError(f"familywise: expected one of {FAMILYWISE}, got {familywise!r}")
+    check_choice("familywise", familywise, FAMILYWISE)
     if familywise == "none":
         return confidence
     return 1.0 - (1.0 - confidence) / entries
@@ -168,14 +166,13 @@ def run_checks(
     specs: list[CheckSpec],
     plans: list,
     *,
-    familywise: str = "none",
+    familywise: Familywise = "none",
     progress: bool | None = None,
 ) -> list[CheckOutcome]:
     """Run every check (plans already loaded and validated, in the order of `specs`)."""
     from ._verify import check
 
-    if familywise not in FAMILYWISE:
-        raise ValueError(f"familywise: expected one of {FAMILYWISE}, got {familywise!r}")
+    check_choice("familywise", familywise, FAMILYWISE)
     out = []
     for spec, plan in zip(specs, plans, strict=True):
         conf = corrected_confidence(spec.confidence, len(specs), familywise)

@@ -53,6 +53,14 @@ class _Parser(argparse.ArgumentParser):
 # --- option types: a bad value is a one-line usage error naming the option, exit status 2 ---
 
 from ._checks import MAX_SAMPLES, MAX_SEED  # noqa: E402  (one definition for CLI and files)
+from ._options import (  # noqa: E402
+    CONTACT_FORMS,
+    EVENTS,
+    FAMILYWISE,
+    METHODS,
+    SIGMA_X_MODES,
+    SIGMA_Y_MODES,
+)
 
 
 def _number(what: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
@@ -132,7 +140,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     pl.add_argument("system", help="benchmark name (see `sdlcs systems`)")
     pl.add_argument("--delta", type=_delta, required=True, help="joint violation probability")
-    pl.add_argument("--method", default="miqpcc", choices=("miqpcc", "nominal", "erm", "ccc"))
+    pl.add_argument("--method", default="miqpcc", choices=METHODS)
     pl.add_argument("--solver", default="SCIP", help="cvxpy MIQP solver (default SCIP)")
     pl.add_argument("--time-limit", type=_seconds, default=None, help="solver time limit [s]")
     pl.add_argument("--mip-gap", type=_gap, default=1e-4, help="relative MIP gap (1e-4)")
@@ -143,16 +151,16 @@ def _parser() -> argparse.ArgumentParser:
         default=0.5,
         help="CCC risk Delta_z (ccc; in [0.5, 1): below 0.5 no contact is possible)",
     )
-    pl.add_argument("--sigma-y", choices=("paper", "parametric", "full"), default=None)
+    pl.add_argument("--sigma-y", choices=SIGMA_Y_MODES, default=None)
     pl.add_argument(
         "--contact",
-        choices=("paper", "lcp"),
+        choices=CONTACT_FORMS,
         default="paper",
         help="contact form: the paper's epsilon band, or y = 0 as the exact LCP",
     )
     pl.add_argument(
         "--sigma-x",
-        choices=("paper", "modes"),
+        choices=SIGMA_X_MODES,
         default="paper",
         help="state covariance: the paper's (lambda deterministic), or along the plan's own "
         "contact modes, re-planned to a fixed point (miqpcc)",
@@ -189,7 +197,7 @@ def _parser() -> argparse.ArgumentParser:
     ve.add_argument("--confidence", type=_unit, default=0.95)
     ve.add_argument(
         "--events",
-        choices=("all", "terminal"),
+        choices=EVENTS,
         default="all",
         help="which constraints count: all (default) or the terminal set",
     )
@@ -230,7 +238,7 @@ def _parser() -> argparse.ArgumentParser:
     ch.add_argument("checks", help="path to checks.toml")
     ch.add_argument(
         "--familywise",
-        choices=("none", "bonferroni"),
+        choices=FAMILYWISE,
         default="none",
         help="bonferroni: test each of the m entries at (1 - confidence) / m, so that the "
         "probability of any wrong verdict in the file is at most 1 - confidence",
@@ -280,15 +288,15 @@ def _parser() -> argparse.ArgumentParser:
     pp.add_argument(
         "--methods",
         nargs="+",
-        default=["miqpcc", "nominal", "erm", "ccc"],
-        choices=("miqpcc", "nominal", "erm", "ccc"),
+        default=list(METHODS),
+        choices=METHODS,
         help="methods to plan (default all four)",
     )
     pp.add_argument(
         "--contacts",
         nargs="+",
-        default=["paper", "lcp"],
-        choices=("paper", "lcp"),
+        default=list(CONTACT_FORMS),
+        choices=CONTACT_FORMS,
         help="MIQPCC and nominal contact forms to plan (default both)",
     )
     pp.add_argument("--time-limit", type=_seconds, default=60.0, help="per MIQP solve [s] (60)")
@@ -403,7 +411,7 @@ def _cmd_plan(args) -> int:
     from . import systems
     from ._errors import PlanningError
     from ._plan_io import save_plan
-    from ._planning import make_plan
+    from .planners import make_plan
 
     if args.system not in systems.names():
         raise UsageError(f"unknown system {args.system!r}; expected one of {systems.names()}")
@@ -622,7 +630,7 @@ def _cmd_check(args) -> int:
 
 def _cmd_compare(args) -> int:
     from . import systems
-    from ._compare import compare
+    from .paper import compare
 
     if args.system not in systems.names():
         raise UsageError(f"unknown system {args.system!r}; expected one of {systems.names()}")
@@ -654,7 +662,7 @@ def _cmd_systems(args) -> int:
 
 def _cmd_paper_plans(args) -> int:
     from . import systems
-    from ._compare import write_paper_plans
+    from .paper import write_paper_plans
 
     for name in args.systems or ():
         if name not in systems.names():

@@ -40,6 +40,10 @@ SIGMA_Y_MODES: tuple[SigmaY, ...] = get_args(SigmaY)
 Events = Literal["all", "terminal"]
 EVENTS: tuple[Events, ...] = get_args(Events)
 
+#: Family-wise control over the entries of a checks file (`sdlcs check --familywise`).
+Familywise = Literal["none", "bonferroni"]
+FAMILYWISE: tuple[Familywise, ...] = get_args(Familywise)
+
 #: The steps a state chance constraint applies at, by name (or a tuple of step indices).
 When = Literal["running", "terminal", "all"]
 WHEN: tuple[When, ...] = get_args(When)

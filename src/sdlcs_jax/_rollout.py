@@ -32,9 +32,9 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from . import lcp
-from ._lcs import _LCS_FIELDS, LCS, SDLCS, psd_factor
+from ._lcs import LCS, LCS_FIELDS, SDLCS, contact_modes, psd_factor
 from ._normal import normal
-from ._simulate import contact_modes
+from ._options import EVENTS, check_choice
 from ._task import Task
 from ._types import Array
 
@@ -76,7 +76,7 @@ def _varying_entries(system: SDLCS) -> tuple[dict, bool]:
     nominal = system.nominal.as_dict()
     names = system.uncertain
     if not names:
-        return {f: () for f in _LCS_FIELDS}, True
+        return {f: () for f in LCS_FIELDS}, True
     theta0 = np.array([system.params[p] for p in names])
     # Affinity check at a few points far out in the tails: exact zeros of the sensitivities
     # mean "constant" only for an affine model.
@@ -95,15 +95,15 @@ def _varying_entries(system: SDLCS) -> tuple[dict, bool]:
 
     jac, got = probe(jnp.asarray(theta0), jnp.asarray(shifts))
     mask, affine = {}, True
-    for f in _LCS_FIELDS:
+    for f in LCS_FIELDS:
         J = np.asarray(getattr(jac, f))  # (*shape, n_unc)
         mask[f] = np.any(J != 0, axis=-1)
         lin = nominal[f][None] + np.moveaxis(J @ shifts.T, -1, 0)
         if np.any(np.abs(np.asarray(getattr(got, f)) - lin) > 1e-9 * (1.0 + np.abs(nominal[f]))):
             affine = False
     if not affine:
-        mask = {f: np.ones(nominal[f].shape, dtype=bool) for f in _LCS_FIELDS}
-    varying = {f: tuple(zip(*np.nonzero(mask[f]), strict=True)) for f in _LCS_FIELDS}
+        mask = {f: np.ones(nominal[f].shape, dtype=bool) for f in LCS_FIELDS}
+    varying = {f: tuple(zip(*np.nonzero(mask[f]), strict=True)) for f in LCS_FIELDS}
     return varying, affine
 
 
@@ -128,8 +128,7 @@ def make_spec(
     they are arguments of the compiled functions (`plan_arrays`), so plans of one system share
     one compilation.
     """
-    if events not in ("all", "terminal"):
-        raise ValueError(f"events: expected 'all' or 'terminal', got {events!r}")
+    check_choice("events", events, EVENTS)
     varying, _ = _varying_entries(system)
     const = system.nominal.as_dict()
     G, _, _, active = task.constraint_arrays()

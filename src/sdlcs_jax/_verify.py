@@ -22,15 +22,14 @@ import jax
 import numpy as np
 
 from . import _rollout
+from ._options import EVENTS, UNPROMISED_METHODS, check_choice
 from ._plan import Plan
 from ._probability import clopper_pearson, wilson
 from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
 from ._simulate import simulate
 
-#: Methods that plan no joint violation probability: the nominal plan is noise-free, ERM
-#: penalises an expectation and CCC bounds complementarity, not the task's constraints. Their
-#: task carries the benchmark's default Delta, which they never used.
-UNPROMISED_METHODS = ("nominal", "erm", "ccc")
+# Methods that plan no joint violation probability (`_options.UNPROMISED_METHODS`): their
+# task carries the benchmark's default Delta, which they never used.
 #: The verdict of a report whose plan promises no Delta.
 NO_DELTA = "NO_DELTA"
 
@@ -269,8 +268,7 @@ def _validate(samples, confidence, events):
         raise ValueError(f"samples: expected a positive integer, got {samples!r}")
     if not (0 < confidence < 1):
         raise ValueError(f"confidence: expected a number in (0, 1), got {confidence!r}")
-    if events not in ("all", "terminal"):
-        raise ValueError(f"events: expected 'all' or 'terminal', got {events!r}")
+    check_choice("events", events, EVENTS)
 
 
 def _blocks_per_device(chunk_size: int | None) -> int:

@@ -232,7 +232,9 @@ def test_bad_arguments_raise_clear_errors():
     plan = terminal_plan(0.1)
     with pytest.raises(ValueError, match="samples: expected a positive integer, got 0"):
         verify(plan, 0)
-    with pytest.raises(ValueError, match="events: expected 'all' or 'terminal'"):
+    with pytest.raises(
+        ValueError, match=r"events: expected one of \('all', 'terminal'\), got 'some'"
+    ):
         verify(plan, 10, events="some")
     with pytest.raises(ValueError, match=r"confidence: expected a number in \(0, 1\)"):
         verify(plan, 10, confidence=1.5)

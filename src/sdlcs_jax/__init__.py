@@ -30,6 +30,9 @@ from ._planning import make_plan as make_plan  # noqa: E402
 from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
 from ._probability import sequential_decision as sequential_decision  # noqa: E402
 from ._probability import wilson as wilson  # noqa: E402
+from ._report import ReportEntry as ReportEntry  # noqa: E402
+from ._report import report_sampling as report_sampling  # noqa: E402
+from ._report import write_report as write_report  # noqa: E402
 from ._simulate import Trajectory as Trajectory  # noqa: E402
 from ._simulate import contact_modes as contact_modes  # noqa: E402
 from ._simulate import simulate as simulate  # noqa: E402

@@ -7,12 +7,13 @@ import math
 import sys
 import textwrap
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 EXAMPLES = {
     "plan": "sdlcs plan sliding_box --delta 0.1 -o verify/plans/sliding_box_miqpcc_d0.1.json",
     "verify": "sdlcs verify verify/plans --samples 100000 --json report.json",
+    "report": "sdlcs report verify/plans -o report",
     "check": "sdlcs check verify/checks.toml",
     "compare": "sdlcs compare cartpole_softwalls --samples 100000 --out docs/results",
     "systems": "sdlcs systems",
@@ -25,6 +26,7 @@ Monte Carlo verification.
 
   plan     solve the paper's MIQPCC (or a baseline) for a benchmark and store the plan
   verify   estimate each stored plan's violation probability with an exact interval
+  report   verify plans and write a static HTML report with figures
   check    CI gate: sequential PASS/FAIL tests listed in a checks.toml
   compare  the paper's Tables I-III: every method, one verifier, one seed
   systems  the benchmark systems and every value the paper leaves unstated
@@ -200,7 +202,34 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="count LCPs with several solutions (slower; enumeration)",
     )
+    ve.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write the HTML report of `sdlcs report` to DIR",
+    )
     ve.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    rp = add(
+        "report",
+        "verify plans and write a static HTML report",
+        """\
+        Verify every plan file given (directories are searched for *.json) as `sdlcs
+        verify` does, and write a self-contained HTML report to DIR: DIR/index.html lists
+        the plans, FAILs first, and plots the obtained against the planned Delta; a page
+        per plan shows the sampled trajectories against the state bounds, where and when
+        the violations happen, the input and contact-force plans, mode agreement, the
+        noise-free replay against the plan, and the plan's settings and provenance. It
+        opens from the file: no server, no network. Every plan file is validated before
+        any work; the report is written whole or not at all, and DIR must be new, empty
+        or an earlier report. Needs matplotlib: pip install 'sdlcs_jax[report]'.
+        Exit status 0 once written, FAILs included (gate CI with `sdlcs check`).""",
+    )
+    rp.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
+    rp.add_argument("-o", "--output", required=True, metavar="DIR", help="report directory")
+    rp.add_argument("--samples", type=_samples, default=100_000, help="rollouts per plan (1e5)")
+    rp.add_argument("--seed", type=_seed, default=0)
+    rp.add_argument("--quiet", action="store_true", help="no progress bars, no summary line")
 
     ch = add(
         "check",
@@ -289,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
         return {
             "plan": _cmd_plan,
             "verify": _cmd_verify,
+            "report": _cmd_report,
             "check": _cmd_check,
             "compare": _cmd_compare,
             "systems": _cmd_systems,
@@ -468,7 +498,8 @@ def _cmd_verify(args) -> int:
 
     files = _collect_plans(args.paths)
     plans = _load_all(files)  # everything validated before any work or output
-    rows, records = [], []
+    keep = _report_ready(args.report, args.samples) if args.report else {}
+    rows, records, reports = [], [], []
     for path, plan in zip(files, plans, strict=True):
         report = verify(
             plan,
@@ -478,9 +509,11 @@ def _cmd_verify(args) -> int:
             events=args.events,
             count_solutions=args.count_solutions,
             progress=_progress(args),
+            **keep,
         )
         rows.append(_verify_row(path, plan, report))
         records.append(_result_record(path, plan, report, args.seed))
+        reports.append(report)
     print(_table(rows, _VERIFY_HEADER))
     print(
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
@@ -505,7 +538,58 @@ def _cmd_verify(args) -> int:
                 "results": records,
             },
         )
+    if args.report:
+        print(f"HTML report: {_write_report(args.report, files, plans, reports)}")
     return 1 if any(r["verdict"] == FAIL for r in records) else 0
+
+
+def _report_ready(out_dir: str, samples: int) -> dict:
+    """Fail before any work if the report cannot be written (no matplotlib, DIR in use);
+    return the `verify` arguments that keep what the report draws."""
+    from ._errors import MissingDependencyError
+    from ._report import check_output_dir, report_sampling, require_matplotlib
+
+    try:
+        require_matplotlib()
+        check_output_dir(out_dir)
+    except (MissingDependencyError, ValueError) as exc:
+        raise UsageError(str(exc)) from None
+    return report_sampling(samples)
+
+
+def _write_report(out_dir: str, files: list[Path], plans, reports: Iterable) -> Path:
+    """Write the report; `reports` may be a generator that verifies as the pages are drawn."""
+    from ._report import ReportEntry, write_report
+
+    entries = (
+        ReportEntry(f.stem, plan, report, str(f))
+        for f, plan, report in zip(files, plans, reports, strict=True)
+    )
+    try:
+        return write_report(out_dir, entries)
+    except OSError as exc:
+        raise UsageError(f"cannot write the report: {exc}") from None
+
+
+def _cmd_report(args) -> int:
+    from ._report import VERDICT_ORDER
+    from ._verify import verify
+
+    files = _collect_plans(args.paths)
+    plans = _load_all(files)  # everything validated before any work or output
+    keep = _report_ready(args.output, args.samples)
+    reports = []
+
+    def verified():  # one plan at a time: its page is drawn while the next is verified
+        for plan in plans:
+            reports.append(verify(plan, args.samples, args.seed, progress=_progress(args), **keep))
+            yield reports[-1]
+
+    index = _write_report(args.output, files, plans, verified())
+    if not args.quiet:
+        tally = [(v, sum(r.verdict == v for r in reports)) for v in VERDICT_ORDER]
+        print(f"{index}: {len(reports)} plan(s): " + ", ".join(f"{n} {v}" for v, n in tally if n))
+    return 0
 
 
 _CHECK_KEYS = {"plan", "delta", "confidence", "max_samples", "seed", "events", "expect", "note"}

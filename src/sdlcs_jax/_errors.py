@@ -27,3 +27,7 @@ class SolverMissingError(PlanningError):
 
 class NoIncumbentError(PlanningError):
     """The solver stopped (time limit) before finding any feasible point."""
+
+
+class MissingDependencyError(SDLCSError, ImportError):
+    """An optional dependency is not installed; the message says what to install."""

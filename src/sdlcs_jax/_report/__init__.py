@@ -1,0 +1,13 @@
+"""The static HTML verification report (`sdlcs report`, `sdlcs verify --report`).
+
+Imports nothing heavy: matplotlib is loaded when a report is written.
+"""
+
+from ._data import VERDICT_ORDER as VERDICT_ORDER
+from ._figures import require_matplotlib as require_matplotlib
+from ._write import REPORT_BANDS as REPORT_BANDS
+from ._write import REPORT_KEEP as REPORT_KEEP
+from ._write import ReportEntry as ReportEntry
+from ._write import check_output_dir as check_output_dir
+from ._write import report_sampling as report_sampling
+from ._write import write_report as write_report

@@ -42,7 +42,7 @@ def _subcommands() -> list[str]:
 def test_help_lists_subcommands_and_examples(capsys):
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
-    assert len(_subcommands()) == 6
+    assert len(_subcommands()) == 7
     for cmd in _subcommands():
         assert re.search(rf"^  {cmd} ", out, re.M), cmd
     assert "sdlcs verify verify/plans" in out

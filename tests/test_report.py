@@ -1,0 +1,382 @@
+"""The HTML report: what the index and the pages say, that every link and image resolves (by
+a parser and in a real browser), and that bad input writes nothing.
+
+The browser test needs Chromium (`.ci/run` installs the Debian package). Without it the test
+fails when CI=true and is skipped otherwise.
+"""
+
+import html.parser
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+import sdlcs_jax as sj
+from sdlcs_jax._cli import main
+from sdlcs_jax._report._figures import PAGE_FIGURES
+from sdlcs_jax._report._html import fmt_ci, fmt_p
+from sdlcs_jax._report._write import MARKER, page_names
+
+PLANS = Path(__file__).resolve().parents[1] / "verify" / "plans"
+# given PASS first: the index must still list the FAIL first
+PASSING = PLANS / "cartpole_softwalls_miqpcc_lcp_d0.1.json"
+FAILING = PLANS / "cartpole_softwalls_miqpcc_d0.1.json"
+UNPROMISED = PLANS / "cartpole_softwalls_nominal.json"
+SAMPLES, SEED = 2000, 3
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("report") / "report"
+    args = [str(PASSING), str(FAILING), "-o", str(out), "--samples", str(SAMPLES)]
+    assert main(["report", *args, "--seed", str(SEED), "--quiet"]) == 0
+    return out
+
+
+# --- reading the report back: an HTML parser, no regular expressions --------------------------
+
+
+class _Page(html.parser.HTMLParser):
+    """Links, images, scripts and the index's table rows (cells with their data-sort)."""
+
+    def __init__(self):
+        super().__init__()
+        self.hrefs, self.srcs, self.stylesheets, self.scripts = [], [], [], []
+        self.rows: list[list[tuple[str, str | None]]] = []
+        self._cell: list[str] | None = None
+        self._sort: str | None = None
+        self._in_body = False
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if "href" in a:
+            (self.stylesheets if tag == "link" else self.hrefs).append(a["href"])
+        if "src" in a:
+            (self.scripts if tag == "script" else self.srcs).append(a["src"])
+        if tag == "tbody":
+            self._in_body = True
+        elif tag == "tr" and self._in_body:
+            self.rows.append([])
+        elif tag == "td" and self._in_body:
+            self._cell, self._sort = [], a.get("data-sort")
+
+    def handle_endtag(self, tag):
+        if tag == "tbody":
+            self._in_body = False
+        elif tag == "td" and self._cell is not None:
+            self.rows[-1].append(("".join(self._cell).strip(), self._sort))
+            self._cell = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _parse(path: Path) -> _Page:
+    page = _Page()
+    page.feed(path.read_text(encoding="utf-8"))
+    return page
+
+
+def broken_references(root: Path) -> list[str]:
+    """Every href/src of every page that is external or does not resolve to a file under
+    `root`; every image that is not a decodable, non-blank PNG or SVG."""
+    problems = []
+    for page_path in sorted(root.rglob("*.html")):
+        page = _parse(page_path)
+        if page.stylesheets or page.scripts:
+            problems.append(f"{page_path}: external stylesheet or script")
+        for ref in page.hrefs + page.srcs:
+            parts = urlsplit(ref)
+            if parts.scheme or parts.netloc or ref.startswith("/"):
+                problems.append(f"{page_path}: {ref}: not a relative link")
+                continue
+            target = (page_path.parent / parts.path).resolve()
+            if not target.is_file() or root.resolve() not in target.parents:
+                problems.append(f"{page_path}: {ref}: no such file in the report")
+        for src in page.srcs:
+            target = page_path.parent / src
+            if target.is_file() and not _is_picture(target):
+                problems.append(f"{page_path}: {src}: not a non-blank PNG or SVG")
+    return problems
+
+
+def _is_picture(path: Path) -> bool:
+    data = path.read_bytes()
+    if path.suffix == ".svg":
+        return b"<svg" in data[:500]
+    if not data.startswith(b"\x89PNG\r\n\x1a\n"):
+        return False
+    try:
+        pixels = matplotlib.image.imread(path)
+    except Exception:  # a truncated or corrupt file: PIL raises several kinds
+        return False
+    return _drawn(pixels) > 0.01
+
+
+def _drawn(pixels: np.ndarray) -> float:
+    """The fraction of pixels that differ from the top-left one (the background)."""
+    rgb = pixels[..., :3]
+    return float(np.mean(np.any(rgb != rgb[0, 0], axis=-1)))
+
+
+# --- what the report says -------------------------------------------------------------------
+
+
+def _index_rows(report_dir: Path) -> list[list[tuple[str, str | None]]]:
+    return _parse(report_dir / "index.html").rows
+
+
+def test_index_lists_exactly_the_plans_fails_first(report_dir):
+    rows = _index_rows(report_dir)
+    names = [r[0][0] for r in rows]
+    verdicts = [r[7][0] for r in rows]
+    assert names == [FAILING.stem, PASSING.stem]  # given PASS first
+    assert verdicts == ["FAIL", "PASS"]
+    forms = {FAILING.stem: "paper", PASSING.stem: "lcp"}
+    for row in rows:
+        assert [c[0] for c in row[1:4]] == ["cartpole_softwalls", "miqpcc", forms[row[0][0]]]
+
+
+def test_index_numbers_equal_verify_for_the_same_seed(report_dir):
+    by_name = {r[0][0]: r for r in _index_rows(report_dir)}
+    for path in (PASSING, FAILING):
+        expected = sj.verify(sj.load_plan(path), SAMPLES, SEED)  # no trajectories kept
+        row = by_name[path.stem]
+        p_text, p_sort = row[5]
+        assert float(p_sort) == expected.probability and p_text == fmt_p(expected.probability)
+        assert row[6][0] == fmt_ci(expected.ci)
+        assert row[7][0] == expected.verdict
+        assert float(row[4][1]) == expected.planned_delta
+        assert row[8][0] == f"{expected.lcp_failures:,}"
+
+
+def test_each_plan_page_and_its_figures_exist(report_dir):
+    index = _parse(report_dir / "index.html")
+    pages = [h for h in index.hrefs if h.startswith("plans/")]
+    assert sorted(pages) == sorted(f"plans/{p.stem}.html" for p in (PASSING, FAILING))
+    assert index.srcs == ["obtained_vs_planned.png"]
+    for href in pages:
+        page = _parse(report_dir / href)
+        assert page.hrefs == ["../index.html"]
+        expected = [f"{Path(href).stem}/{f.name}.png" for f in PAGE_FIGURES]
+        assert page.srcs == expected
+        for src in page.srcs:
+            assert _is_picture(report_dir / "plans" / src), src
+    assert (report_dir / MARKER).is_file()
+
+
+def test_plan_page_shows_the_provenance(report_dir):
+    plan = sj.load_plan(FAILING)
+    text = (report_dir / "plans" / f"{FAILING.stem}.html").read_text()
+    for fact in (plan.solver, plan.status, f"{plan.gap:.3g}", f"{plan.solve_time:.2f} s"):
+        assert fact in text
+    assert str(FAILING) in text and f"{SAMPLES:,}" in text
+    assert "unit not stated" in text  # the systems define no units, and the page says so
+
+
+def test_every_link_and_image_resolves(report_dir):
+    assert broken_references(report_dir) == []
+
+
+def test_a_missing_figure_is_found(report_dir, tmp_path):
+    broken = tmp_path / "broken"
+    shutil.copytree(report_dir, broken)
+    gone = broken / "plans" / FAILING.stem / "fans.png"
+    gone.unlink()
+    (broken / "plans" / PASSING.stem / "modes.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    problems = broken_references(broken)
+    assert len(problems) == 2, problems
+    assert "fans.png: no such file" in problems[0] + problems[1]
+
+
+def test_no_delta_plans_are_listed_and_left_out_of_the_plot(tmp_path):
+    out = tmp_path / "r"
+    args = ["report", str(UNPROMISED), str(PASSING), "-o", str(out), "--samples", str(SAMPLES)]
+    assert main([*args, "--quiet"]) == 0
+    rows = _index_rows(out)
+    assert [r[7][0] for r in rows] == ["PASS", "NO_DELTA"]
+    assert rows[1][4][0] == "-"
+    text = (out / "index.html").read_text()
+    assert "Not in the plot: the 1 plan(s) whose method promises no Delta" in text
+    assert UNPROMISED.stem in text.split("Not in the plot")[1]
+
+
+# --- the browser ------------------------------------------------------------------------------
+
+# Loads the index and every page it links to (XHR: --allow-file-access-from-files), then every
+# image of every page as the browser decodes it, and writes what it found into the page.
+HARNESS = """<!DOCTYPE html><html><body><pre id="out">pending</pre><script>
+function get(url) {
+  return new Promise(function (ok, fail) {
+    var x = new XMLHttpRequest();
+    x.open("GET", url);
+    x.onload = function () { ok(x.responseText); };
+    x.onerror = function () { fail(new Error("cannot load " + url)); };
+    x.send();
+  });
+}
+function image(url) {
+  return new Promise(function (ok) {
+    var i = new Image();
+    i.onload = function () { ok([url, i.naturalWidth]); };
+    i.onerror = function () { ok([url, 0]); };
+    i.src = url;
+  });
+}
+async function main() {
+  var index = INDEX, out = {pages: [], images: [], errors: []}, pages = [index];
+  var doc = new DOMParser().parseFromString(await get(index), "text/html");
+  doc.querySelectorAll("a[href]").forEach(function (a) {
+    pages.push(new URL(a.getAttribute("href"), index).href);
+  });
+  for (var p of pages) {
+    var text;
+    try { text = await get(p); } catch (e) { out.errors.push(String(e)); continue; }
+    out.pages.push(p);
+    var d = new DOMParser().parseFromString(text, "text/html");
+    for (var img of d.querySelectorAll("img")) {
+      out.images.push(await image(new URL(img.getAttribute("src"), p).href));
+    }
+  }
+  document.getElementById("out").textContent = JSON.stringify(out);
+}
+main().catch(function (e) { document.getElementById("out").textContent = "ERROR " + e; });
+</script></body></html>
+"""
+
+
+def _chromium() -> str:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        found = shutil.which(name)
+        if found:
+            return found
+    if os.environ.get("CI", "").lower() == "true":
+        pytest.fail("chromium is not installed: .ci/run installs the Debian package")
+    pytest.skip("chromium is not installed (in CI, where CI=true, this test fails instead)")
+
+
+def _run_chromium(*args: str) -> str:
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars"]
+    done = subprocess.run(
+        [_chromium(), *flags, *args], capture_output=True, text=True, timeout=120, check=True
+    )
+    return done.stdout
+
+
+def _screenshot(page: Path, png: Path, size: str) -> np.ndarray:
+    _run_chromium(f"--screenshot={png}", f"--window-size={size}", page.as_uri())
+    return matplotlib.image.imread(png)
+
+
+def test_browser_renders_the_report(report_dir, tmp_path):
+    # not blank: text, the table and the plot cover more than a few percent of the window
+    index = _screenshot(report_dir / "index.html", tmp_path / "index.png", "1280,1200")
+    assert index.shape[:2] == (1200, 1280) and _drawn(index) > 0.05
+    page = report_dir / "plans" / f"{FAILING.stem}.html"
+    assert _drawn(_screenshot(page, tmp_path / "page.png", "1280,2400")) > 0.05
+
+    harness = tmp_path / "harness.html"
+    harness.write_text(HARNESS.replace("INDEX", json.dumps((report_dir / "index.html").as_uri())))
+    dom = _run_chromium(
+        "--allow-file-access-from-files",
+        "--virtual-time-budget=30000",
+        "--dump-dom",
+        harness.as_uri(),
+    )
+    found = json.loads(html.unescape(dom.split('<pre id="out">')[1].split("</pre>")[0]))
+    assert found["errors"] == []
+    assert len(found["pages"]) == 3  # the index and the two plans it links to
+    assert len(found["images"]) == 1 + 2 * len(PAGE_FIGURES)
+    assert all(width > 0 for _, width in found["images"]), found["images"]
+
+
+# --- the command line and bad input -----------------------------------------------------------
+
+
+def test_report_prints_one_line_unless_quiet(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["report", str(PASSING), "-o", str(out), "--samples", str(SAMPLES)]) == 0
+    assert capsys.readouterr().out == f"{out / 'index.html'}: 1 plan(s): 1 PASS\n"
+
+
+def test_verify_writes_the_report_too(tmp_path, capsys):
+    out = tmp_path / "r"
+    status = main(["verify", str(FAILING), "--samples", "500", "--quiet", "--report", str(out)])
+    assert status == 1  # the plan FAILs: verify's exit status is unchanged
+    assert f"HTML report: {out / 'index.html'}" in capsys.readouterr().out
+    assert [r[0][0] for r in _index_rows(out)] == [FAILING.stem]
+    assert broken_references(out) == []
+
+
+def test_malformed_plan_writes_nothing(tmp_path, capsys):
+    bad = tmp_path / "bad.json"
+    data = json.loads(PASSING.read_text())
+    data["task"]["horizon"] = -3
+    bad.write_text(json.dumps(data))
+    out = tmp_path / "r"
+    assert main(["report", str(PASSING), str(bad), "-o", str(out), "--samples", "100"]) == 2
+    out_text, err = capsys.readouterr()
+    assert "bad.json: task.horizon: expected a positive integer, got -3" in err
+    assert out_text == "" and sorted(tmp_path.iterdir()) == [bad]
+
+
+def test_other_content_is_never_replaced_an_earlier_report_is(tmp_path, capsys):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert main(["report", str(PASSING), "-o", str(out), "--samples", "100"]) == 2
+    assert "is not an sdlcs report" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+    (out / "notes.txt").unlink()
+    assert main(["report", str(FAILING), "-o", str(out), "--samples", "100", "--quiet"]) == 0
+    (out / "plans" / "stale.html").write_text("from an earlier report")
+    assert main(["report", str(PASSING), "-o", str(out), "--samples", "100", "--quiet"]) == 0
+    assert not (out / "plans" / "stale.html").exists()  # replaced whole
+    assert [r[0][0] for r in _index_rows(out)] == [PASSING.stem]
+    assert [p.name for p in tmp_path.iterdir()] == ["r"]  # no temporary folder left
+
+
+def test_missing_matplotlib_is_a_usage_error_naming_the_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)  # import fails
+    out = tmp_path / "r"
+    assert main(["report", str(PASSING), "-o", str(out), "--samples", "100"]) == 2
+    err = capsys.readouterr().err
+    assert "pip install 'sdlcs_jax[report]'" in err
+    assert err.startswith("sdlcs report: error: ") and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_a_bad_entry_midway_writes_nothing(tmp_path):
+    plan = sj.load_plan(PASSING)
+    good = sj.ReportEntry("good", plan, sj.verify(plan, 100, 0, **sj.report_sampling(100)))
+    bare = sj.ReportEntry("bare", plan, sj.verify(plan, 100, 0))  # no trajectories kept
+
+    def entries():  # a generator, as `sdlcs report` passes: the good page is drawn first
+        yield good
+        yield bare
+
+    with pytest.raises(ValueError, match=r"bare: .*report_sampling\(samples\)"):
+        sj.write_report(tmp_path / "r", entries())
+    assert list(tmp_path.iterdir()) == []  # no report, no temporary folder
+    with pytest.raises(ValueError, match="at least one entry"):
+        sj.write_report(tmp_path / "r", [])
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_page_names_are_file_safe_and_distinct():
+    assert page_names(["a b", "a_b", "A_B", "../x", ""]) == ["a_b", "a_b-2", "A_B-3", "x", "plan"]
+
+
+def test_importing_the_library_does_not_import_matplotlib():
+    code = "import sys, sdlcs_jax; print('matplotlib' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False"

@@ -298,6 +298,18 @@ def test_browser_renders_the_report(report_dir, tmp_path):
     assert all(width > 0 for _, width in found["images"]), found["images"]
 
 
+def test_browser_sorts_the_index_by_a_clicked_column(report_dir, tmp_path):
+    # a copy of the index that clicks the P(violation) header once it has loaded
+    clicked = tmp_path / "clicked.html"
+    text = (report_dir / "index.html").read_text()
+    click = '<script>document.querySelectorAll("#plans th")[5].click();</script>'
+    clicked.write_text(text.replace("</body>", click + "</body>"))
+    dom = _run_chromium("--dump-dom", clicked.as_uri())
+    page = _Page()
+    page.feed(dom)
+    assert [r[0][0] for r in page.rows] == [PASSING.stem, FAILING.stem]  # P ascending
+
+
 # --- the command line and bad input -----------------------------------------------------------
 
 

@@ -121,8 +121,11 @@ def _runs(steps: np.ndarray) -> list[np.ndarray]:
     return np.split(steps, cuts)
 
 
-def _draw_bound(ax, steps: np.ndarray, value: float, label: str) -> None:
-    """A bound where it applies: a dashed line over each run of steps, a bar on a lone step."""
+def _draw_bound(ax, steps: np.ndarray, value: float, label: str, upper: bool) -> None:
+    """A bound where it applies: a dashed line over each run of steps, a bar on a lone step.
+
+    The label goes on the feasible side of a line, so that it stays inside the axes.
+    """
     if steps.size == 0:
         return
     for run in _runs(steps):
@@ -134,10 +137,10 @@ def _draw_bound(ax, steps: np.ndarray, value: float, label: str) -> None:
     ax.annotate(
         label,
         (steps[0], value),
-        xytext=(-12, 0) if lone else (2, 2),
+        xytext=(-12, 0) if lone else (2, -3 if upper else 3),
         textcoords="offset points",
         ha="right" if lone else "left",
-        va="center" if lone else "bottom",
+        va="center" if lone else ("top" if upper else "bottom"),
         fontsize=7,
         color=BOUND_COLOUR,
     )
@@ -192,7 +195,7 @@ def fans(view: PlanView):
         _fan(ax, steps, X[:, :, i], bands, np.asarray(plan.x)[:, i], view.replay.x[:, i])
         for bound in view.bounds:
             if bound.state == i:
-                _draw_bound(ax, bound.steps, bound.value, bound.name)
+                _draw_bound(ax, bound.steps, bound.value, bound.name, bound.upper)
         ax.set_title(system.state_names[i], fontsize=10)
         ax.set_ylabel(quantity(system.state_names[i]), fontsize=8)
         _min_span(ax, MIN_SPAN)
@@ -205,7 +208,7 @@ def fans(view: PlanView):
         }
         _fan(ax, steps, values, bands, np.asarray(plan.x) @ G[l], view.replay.x @ G[l])
         name = plan.task.constraints[l].name
-        _draw_bound(ax, np.flatnonzero(active[l]), b[l], name)
+        _draw_bound(ax, np.flatnonzero(active[l]), b[l], name, True)
         ax.set_title(f"{name}: a . x <= b", fontsize=10)
         ax.set_ylabel(quantity("a . x"), fontsize=8)
     for ax in axes:

@@ -30,6 +30,9 @@ from ._plan_io import load_plan as load_plan  # noqa: E402
 from ._plan_io import save_plan as save_plan  # noqa: E402
 from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
 from ._probability import wilson as wilson  # noqa: E402
+from ._report import ReportEntry as ReportEntry  # noqa: E402
+from ._report import report_sampling as report_sampling  # noqa: E402
+from ._report import write_report as write_report  # noqa: E402
 from ._sequential import SequentialTest as SequentialTest  # noqa: E402
 from ._sequential import look_schedule as look_schedule  # noqa: E402
 from ._sequential import sequential_decision as sequential_decision  # noqa: E402

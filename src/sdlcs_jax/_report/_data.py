@@ -11,7 +11,8 @@ import dataclasses
 import numpy as np
 
 from .._plan import Plan
-from .._probability import FAIL, INCONCLUSIVE, PASS, clopper_pearson
+from .._probability import clopper_pearson
+from .._sequential import FAIL, INCONCLUSIVE, PASS
 from .._simulate import Trajectory, simulate
 from .._verify import NO_DELTA, Report
 

@@ -38,14 +38,17 @@ def triangular_blocks(pattern: np.ndarray) -> list[list[int]]:
     (Tarjan's algorithm emits the components in exactly this order).
     """
     n = pattern.shape[0]
-    index, low, on_stack, stack, order = {}, {}, set(), [], []
+    index: dict[int, int] = {}
+    low: dict[int, int] = {}
+    on_stack: set[int] = set()
+    stack: list[int] = []
+    order: list[list[int]] = []
 
     def visit(v: int) -> None:
         index[v] = low[v] = len(index)
         stack.append(v)
         on_stack.add(v)
-        for w in np.flatnonzero(pattern[v]):
-            w = int(w)
+        for w in map(int, np.flatnonzero(pattern[v])):
             if w not in index:
                 visit(w)
                 low[v] = min(low[v], low[w])
@@ -99,8 +102,8 @@ class BlockTriangular(AbstractLCPSolver):
 
     def chunk_size(self, n: int) -> int | None:
         sizes = [s.chunk_size(len(b)) for s, b in zip(self.solvers, self.blocks, strict=True)]
-        sizes = [s for s in sizes if s is not None]
-        return min(sizes) if sizes else None
+        known = [s for s in sizes if s is not None]
+        return min(known) if known else None
 
     @property
     def counts_solutions(self) -> bool:
@@ -125,7 +128,8 @@ class BlockTriangular(AbstractLCPSolver):
         batch = batch_shape(state["F"], q)
         lam: list = [None] * n
         y: list = [None] * n
-        codes = jnp.full(batch, code(RESULTS.successful), jnp.int32)
+        # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+        codes = jnp.full(batch, code(RESULTS.successful), jnp.int32)  # type: ignore[arg-type]
         steps = jnp.zeros(batch, jnp.int32)
         num = jnp.ones(batch, jnp.int32)
         unique_so_far = jnp.ones(batch, bool)
@@ -142,7 +146,8 @@ class BlockTriangular(AbstractLCPSolver):
             for r, i in enumerate(block):
                 lam[i] = sol.lam[r]
                 y[i] = sol.y[r]
-            ok = codes == code(RESULTS.successful)
+            # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+            ok = codes == code(RESULTS.successful)  # type: ignore[arg-type]
             codes = jnp.where(ok, sol.result._value, codes)
             steps = steps + sol.stats["steps"]
             nb = sol.stats["num_solutions"]

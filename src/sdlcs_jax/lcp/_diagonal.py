@@ -44,11 +44,13 @@ class Diagonal(AbstractLCPSolver):
         finite = is_finite(F, q)
         lam = jnp.maximum(-q * state["inv_d"], 0.0)
         y = jnp.maximum(q, 0.0)
-        codes = jnp.where(state["ok"], code(RESULTS.successful), code(RESULTS.wrong_structure))
-        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))
+        # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+        codes = jnp.where(state["ok"], code(RESULTS.successful), code(RESULTS.wrong_structure))  # type: ignore[arg-type]
+        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))  # type: ignore[arg-type]
         lam = jnp.where(finite[None], lam, jnp.nan)
         y = jnp.where(finite[None], y, jnp.nan)
-        num = jnp.where(codes == code(RESULTS.successful), 1, -1).astype(jnp.int32)
+        # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+        num = jnp.where(codes == code(RESULTS.successful), 1, -1).astype(jnp.int32)  # type: ignore[arg-type]
         stats = dict(steps=jnp.zeros(batch, jnp.int32), num_solutions=num)
         return Solution(
             jnp.broadcast_to(lam, (n, *batch)),

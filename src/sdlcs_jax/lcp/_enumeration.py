@@ -131,11 +131,11 @@ class _Minors:
             for i in range(n):
                 if S >> i & 1:
                     flip = (len(members) - members.index(i)) % 2 == 1
-                    key = (S, i)
+                    n_key = (S, i)
                 else:
                     flip = (len(members) - sum(1 for m in members if m < i)) % 2 == 1
-                    key = (S | 1 << i, i)
-                self.V_index[b, i] = self.N_index.get(key, K)
+                    n_key = (S | 1 << i, i)
+                self.V_index[b, i] = self.N_index.get(n_key, K)
                 self.V_sign[b, i] = -1.0 if flip else 1.0
                 self.is_lam[b, i] = bool(S >> i & 1)
         # Preference order over the usable bases (positions into self.bases).
@@ -312,10 +312,11 @@ class Enumeration(AbstractLCPSolver):
         # Nothing feasible: no solution exists if every basis was usable (guard passed);
         # otherwise one may sit at a basis the guard rejected.
         every_basis = ok.all(axis=0) if minors.all_bases_possible else False
-        failed = jnp.where(every_basis, code(RESULTS.secondary_ray), code(RESULTS.singular))
-        codes = jnp.where(found, code(RESULTS.successful), failed)
-        codes = jnp.where(pattern_ok, codes, code(RESULTS.wrong_structure))
-        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))
+        # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+        failed = jnp.where(every_basis, code(RESULTS.secondary_ray), code(RESULTS.singular))  # type: ignore[arg-type]
+        codes = jnp.where(found, code(RESULTS.successful), failed)  # type: ignore[arg-type]
+        codes = jnp.where(pattern_ok, codes, code(RESULTS.wrong_structure))  # type: ignore[arg-type]
+        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))  # type: ignore[arg-type]
         # Where nothing is feasible the empty basis (lambda = 0, y = q) is returned as is.
         good = (found & finite & pattern_ok)[None]
         lam = jnp.where(good, lam, jnp.where(finite[None], 0.0, jnp.nan))

@@ -160,9 +160,10 @@ class Lemke(AbstractLCPSolver):
         # A failed lane returns its last lambda with the y it implies.
         y = jnp.where(solved[None], jnp.maximum(y_basic, 0.0), jnp.stack(matvec(F, lam)) + q0)
 
-        codes = jnp.where(solved, code(RESULTS.successful), code(RESULTS.max_steps_reached))
-        codes = jnp.where(status == _RAY, code(RESULTS.secondary_ray), codes)
-        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))
+        # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+        codes = jnp.where(solved, code(RESULTS.successful), code(RESULTS.max_steps_reached))  # type: ignore[arg-type]
+        codes = jnp.where(status == _RAY, code(RESULTS.secondary_ray), codes)  # type: ignore[arg-type]
+        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))  # type: ignore[arg-type]
         lam = jnp.where(finite[None], lam, jnp.nan)
         y = jnp.where(finite[None], y, jnp.nan)
         stats = dict(steps=steps, num_solutions=jnp.full(batch, -1, jnp.int32))

@@ -83,9 +83,10 @@ class PGS(AbstractLCPSolver):
         )
 
         y = jnp.maximum(jnp.stack(matvec(F, lam)) + q, 0.0)
-        codes = jnp.where(active, code(RESULTS.pgs_not_converged), code(RESULTS.successful))
-        codes = jnp.where(state["ok"], codes, code(RESULTS.wrong_structure))
-        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))
+        # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+        codes = jnp.where(active, code(RESULTS.pgs_not_converged), code(RESULTS.successful))  # type: ignore[arg-type]
+        codes = jnp.where(state["ok"], codes, code(RESULTS.wrong_structure))  # type: ignore[arg-type]
+        codes = jnp.where(finite, codes, code(RESULTS.nonfinite_input))  # type: ignore[arg-type]
         lam = jnp.where(finite[None], lam, jnp.nan)
         y = jnp.where(finite[None], y, jnp.nan)
         stats = dict(steps=sweeps, num_solutions=jnp.full(batch, -1, jnp.int32))

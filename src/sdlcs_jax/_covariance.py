@@ -17,6 +17,8 @@ parameters add (independent parameters, assumption 3 of the paper: diagonal cova
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import numpy as np
 
 from ._lcs import SDLCS
@@ -103,6 +105,18 @@ def propagate_covariance(system: SDLCS, task: Task) -> np.ndarray:
     return propagate_covariance_along_modes(system, task, no_contact)
 
 
+@overload
+def propagate_covariance_along_modes(
+    system: SDLCS, task: Task, z, *, return_fallback: Literal[False] = False
+) -> np.ndarray: ...
+
+
+@overload
+def propagate_covariance_along_modes(
+    system: SDLCS, task: Task, z, *, return_fallback: Literal[True]
+) -> tuple[np.ndarray, list[int]]: ...
+
+
 def propagate_covariance_along_modes(
     system: SDLCS, task: Task, z, *, return_fallback: bool = False
 ) -> np.ndarray | tuple[np.ndarray, list[int]]:
@@ -147,6 +161,7 @@ def propagate_covariance_along_modes(
     out = np.zeros((N + 1, system.nx, system.nx))
     out[0] = np.asarray(task.Sigma0, dtype=np.float64)
     fallback: list[int] = []
+    extra: float | np.ndarray  # the contact response's term, 0.0 at a step with none
     for k in range(N):
         a = np.flatnonzero(z[k])
         Ak, extra = A, 0.0
@@ -154,6 +169,8 @@ def propagate_covariance_along_modes(
         if a.size and np.linalg.cond(Faa) > 1e12:
             fallback.append(k)
         elif a.size:
+            if f_var is None:  # a channel in contact at step k means z.any()
+                raise AssertionError("propagate_covariance_along_modes: f_var not computed")
             K = C[:, a] @ np.linalg.inv(Faa)
             Ak = A - K @ D[a, :]
             extra = K @ (V[np.ix_(a, a)] + np.diag(f_var[k, a])) @ K.T

@@ -22,9 +22,9 @@ import json
 import math
 import os
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn, TypeVar, overload
 
 import numpy as np
 
@@ -219,6 +219,8 @@ def save_plan(plan: Plan, path: str | os.PathLike) -> None:
 
 # --- reading -------------------------------------------------------------------------------
 
+_Choice = TypeVar("_Choice", bound=str)  # one of an option's Literal values
+
 
 class _Reader:
     """Field-by-field validation with messages `file: path.to.field: expected ..., got ...`."""
@@ -226,7 +228,7 @@ class _Reader:
     def __init__(self, source: str):
         self.source = source
 
-    def fail(self, where: str, message: str):
+    def fail(self, where: str, message: str) -> NoReturn:
         raise PlanFileError(f"{self.source}: {where}: {message}")
 
     def obj(self, value, where: str, keys: tuple[str, ...]) -> dict:
@@ -265,7 +267,13 @@ class _Reader:
             self.fail(where, f"expected {what} at most {maximum}, got {_short(value)}")
         return value
 
-    def string(self, value, where: str, choices=None) -> str:
+    @overload
+    def string(self, value, where: str) -> str: ...
+
+    @overload
+    def string(self, value, where: str, choices: Sequence[_Choice]) -> _Choice: ...
+
+    def string(self, value, where: str, choices: Sequence[str] | None = None) -> str:
         if not isinstance(value, str):
             self.fail(where, f"expected a string, got {_kind(value)}")
         if choices is not None and value not in choices:

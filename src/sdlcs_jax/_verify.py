@@ -330,6 +330,8 @@ class _Runner:
         while len(self.pending) <= self.lookahead and (stop := self._next_stop()) is not None:
             self._dispatch(stop)
         out = jax.tree.map(lambda v: np.asarray(v, dtype=np.int64), self.pending.popleft())
+        if self._t_start is None:  # set by the first `_dispatch`
+            raise AssertionError("_Runner.run_chunk: counts without a dispatched chunk")
         self.sampling_s = time.perf_counter() - self._t_start
         self.counts = out if self.counts is None else self.counts.plus(out)
 
@@ -384,6 +386,8 @@ def verify(
         bar.update(runner.done)
     bar.close()
     c = runner.counts
+    if c is None:  # samples >= 1: at least one chunk ran
+        raise AssertionError("verify: no chunk was counted")
     n, k = int(c.valid), int(c.violations)
     assert n == samples, (n, samples)
     # Throughput of the sampling itself: samples over the wall time from the start of the
@@ -420,8 +424,8 @@ def verify(
             )
             if counted
         },
-        per_step=c.per_step / n,
-        per_constraint_step=c.per_constraint_step.T[spec.events] / n,
+        per_step=np.asarray(c.per_step) / n,
+        per_constraint_step=np.asarray(c.per_constraint_step).T[spec.events] / n,
         lcp_failures=int(c.lcp_failures),
         failed_solves=int(c.failed_solves),
         mode_agreement=float(c.mode_agree) / n,
@@ -455,7 +459,7 @@ def _replay(plan: Plan, events: np.ndarray) -> tuple[bool, np.ndarray]:
 
 def _collect(spec, runner, keep: int) -> np.ndarray:
     """The first `keep` sampled trajectories (the same draws as the counted samples)."""
-    out = []
+    out: list[np.ndarray] = []
     block = 0
     while sum(x.shape[0] for x in out) < keep:
         _, rec = _rollout.record_block(spec, runner.key, block, runner.dyn)
@@ -548,10 +552,14 @@ def check(
         if runner.done != looks[taken]:
             continue
         taken += 1
+        if runner.counts is None:  # a chunk has just run
+            raise AssertionError("check: no chunk was counted")
         decision = test.decide(int(runner.counts.violations), runner.done)
         if decision.verdict != INCONCLUSIVE:
             break
     bar.close()
+    if decision is None or runner.counts is None:  # looks is never empty
+        raise AssertionError("check: no look was taken")
     n, k = runner.done, int(runner.counts.violations)
     return CheckResult(
         verdict=decision.verdict,

@@ -48,7 +48,7 @@ class Benchmark:
                 f"{self.name}: unknown parameters {sorted(unknown)}; expected {sorted(self.params)}"
             )
         states, inputs, contacts = self.labels
-        kwargs = dict(
+        kwargs: dict[str, Any] = dict(
             params={**self.params, **(params or {})},
             param_std=self.param_std,
             W=np.diag(np.square(self.noise_std)),

@@ -28,6 +28,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._lcs import LCS, euler, lcs
+from .._options import SigmaY
 from .._task import Task, two_sided, upper
 from ._registry import Benchmark, register
 
@@ -62,7 +63,7 @@ def make_task(
     *,
     lambda_u=10.0,
     u_bound: float = 3.0,
-    sigma_y: str = "paper",
+    sigma_y: SigmaY = "paper",
     big_m: float = 100.0,
     horizon: int = 20,
     epsilon: float = 0.002,

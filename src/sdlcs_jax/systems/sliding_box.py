@@ -18,6 +18,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._lcs import LCS, euler, lcs
+from .._options import SigmaY
 from .._task import Task, lower, two_sided
 from ._registry import Benchmark, register
 
@@ -45,7 +46,7 @@ def make_task(
     *,
     lambda_u=100.0,
     u_bound: float | None = None,
-    sigma_y: str = "paper",
+    sigma_y: SigmaY = "paper",
     big_m: float = 100.0,
     horizon: int = 20,
     epsilon: float = 0.01,

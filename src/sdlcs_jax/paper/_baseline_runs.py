@@ -8,7 +8,7 @@ through the noise-free reference simulator and measures the terminal-set error. 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -96,7 +96,7 @@ def benchmark_plans(
     """
     runs = []
     for name in names or systems.names():
-        task_options = {} if horizon is None else {"horizon": int(horizon)}
+        task_options: dict[str, Any] = {} if horizon is None else {"horizon": int(horizon)}
         system, task = systems.get(name, **task_options)
         for beta in betas:
             plan = plan_erm(system, task, beta=beta, **options)

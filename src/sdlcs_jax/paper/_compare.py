@@ -64,7 +64,11 @@ def compare(
                 "lcp_failures": full.lcp_failures,
                 "mode_agreement": full.mode_agreement,
                 "replay_max_dev": full.replay_max_dev,
-                "paper": paper.get(method, {}).get(value) if contact == "paper" else None,
+                "paper": (
+                    paper.get(method, {}).get(value)
+                    if contact == "paper" and value is not None  # nominal: no value
+                    else None
+                ),
             }
         )
     data = {"system": system_name, "samples": samples, "seed": seed, "rows": rows}

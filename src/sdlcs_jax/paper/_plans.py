@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 from .. import systems
 from .._options import CONTACT_FORMS, METHODS, Contact, Method
@@ -81,7 +82,7 @@ def make_paper_plan(
 ) -> Plan:
     """Plan one entry of the paper's table (the nominal plan and the baselines at the task of
     the paper's largest Delta; the nominal plan does not depend on Delta)."""
-    options = LCP_VARIANT_TASK.get(system_name, {}) if contact == "lcp" else {}
+    options: dict[str, Any] = LCP_VARIANT_TASK.get(system_name, {}) if contact == "lcp" else {}
     if method == "miqpcc":
         system, task = systems.get(system_name, value, **options)
         return make_plan(system, task, "miqpcc", time_limit=time_limit, contact=contact)
@@ -125,7 +126,7 @@ def write_paper_plans(
 
     for name in system_names or systems.names():
         for contact in contacts if "miqpcc" in methods else ():
-            options = LCP_VARIANT_TASK.get(name, {}) if contact == "lcp" else {}
+            options: dict[str, Any] = LCP_VARIANT_TASK.get(name, {}) if contact == "lcp" else {}
             t = time.perf_counter()
             chain = list(paper_plans([name], time_limit=time_limit, contact=contact, **options))
             log(f"{name} miqpcc contact={contact}: {time.perf_counter() - t:.1f} s for the chain")

@@ -75,6 +75,7 @@ def build(
     x = cp.Variable((N + 1, nx), name="x")
     u = cp.Variable((N, nu), name="u")
     lam = cp.Variable((N, nc), name="lambda")
+    z: cp.Variable | cp.Parameter
     if modes is None:
         z = cp.Variable((N, nc), boolean=True, name="z")
     else:

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..._errors import PlanningError
 from ..._lcs import SDLCS
+from ..._options import Method
 from ..._plan import Plan
 from ..._task import Task
 from ..._types import Bool, Float
@@ -75,7 +76,7 @@ def read_point(problem: cp.Problem, handles: Handles, info: SolveInfo) -> Solved
         PlanningError: no point, non-finite values or non-integral modes.
     """
     values = [handles.u.value, handles.x.value, handles.lam.value, handles.z.value]
-    if any(v is None for v in values) or not all(np.all(np.isfinite(v)) for v in values):
+    if not all(v is not None and np.all(np.isfinite(v)) for v in values):
         raise PlanningError(f"{info.solver} returned status {info.status!r} without a point")
     u, x, lam, zv = (np.asarray(v, dtype=np.float64) for v in values)
     z = zv > 0.5
@@ -189,7 +190,7 @@ def retrieve(
     point: SolvedPoint,
     info: SolveInfo,
     *,
-    method: str,
+    method: Method,
     settings: dict[str, Any],
     plan_system: SDLCS | None = None,
     plan_task: Task | None = None,

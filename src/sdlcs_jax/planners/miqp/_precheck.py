@@ -102,7 +102,7 @@ def _source(parts: dict[str, np.ndarray], k: int, i: int, lambda_u: float) -> st
     total = sum(values.values())
     if total <= 0:
         return "no uncertainty"
-    name = max(values, key=values.get)
+    name = max(values, key=values.__getitem__)
     share = values[name] / total
     label = {
         "F lambda_u": f"F lambda at lambda_u = {lambda_u:g}",

@@ -178,6 +178,7 @@ def solve(
             kwargs[key] = value
     start = time.perf_counter()
     scip = WarmSCIP() if name == "SCIP" else None
+    dual: float | None  # the dual bound (SCIP's; None for the other solvers)
     with warnings.catch_warnings():
         # cvxpy warns when a solver stops at a limit with an incumbent; the plan records it.
         warnings.filterwarnings(

@@ -28,6 +28,7 @@ import numpy as np
 from ..._covariance import propagate_covariance_along_modes
 from ..._errors import InfeasibleError, NoIncumbentError, PlanningError
 from ..._lcs import SDLCS
+from ..._options import Method
 from ..._plan import Plan
 from ..._task import Task
 from .._miqpcc import MIQPSettings
@@ -174,7 +175,7 @@ def solve_miqp(
     task: Task,
     settings: MIQPSettings,
     *,
-    method: str,
+    method: Method,
     Sigma_x: np.ndarray | None = None,
     plan_system: SDLCS | None = None,
     plan_task: Task | None = None,
@@ -234,6 +235,8 @@ def solve_miqp(
                 "raise time_limit"
             )
         raise PlanningError(f"{name} ended with status {info.status if info else None!r}")
+    if info is None:  # a point means a solve ran (a given plan only warm-starts one)
+        raise AssertionError("solve_miqp: a point without a solve")
 
     # 4. the gap of the point returned (its polished cost against the final dual bound)
     gap = info.gap

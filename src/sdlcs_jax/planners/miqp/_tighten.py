@@ -160,8 +160,8 @@ class Relaxation:
             ub_rows.append(block(k_l=k, ml=np.eye(nc), k_z=k, mz=-np.diag(coef.lam_big[k])))
             ub_rhs.append(np.zeros(nc))
         for l in range(coef.G.shape[0]):
-            for k in np.flatnonzero(coef.active[l]):
-                ub_rows.append(block(k_x=int(k), mx=coef.G[l : l + 1]))
+            for k in map(int, np.flatnonzero(coef.active[l])):
+                ub_rows.append(block(k_x=k, mx=coef.G[l : l + 1]))
                 ub_rhs.append(np.array([coef.state_rhs[l, k]]))
         self.A_eq = sp.vstack(eq_rows, format="csr")
         self.b_eq = np.concatenate(eq_rhs)
@@ -257,8 +257,8 @@ class Relaxation:
         nz = np.flatnonzero(c)
         for j in self._lp_obj:
             lp.chgObj(j, 0.0)
-        for j in nz:
-            lp.chgObj(int(j), float(c[j]))
+        for j in map(int, nz):
+            lp.chgObj(j, float(c[j]))
         self._lp_obj = nz.tolist()
         for col, value in fix.items():
             lp.chgBound(int(col), float(value), float(value))

@@ -175,8 +175,9 @@ def build_nlp(data: NLPData, task: Task, beta: float, q: float | None, options: 
     def state(k):
         return ca.DM(x0) if k == 0 else X[k - 1, :].T
 
-    cert = np.flatnonzero(~data.uncertain)
-    unc = np.flatnonzero(data.uncertain)
+    # Python ints: casadi's index types take no numpy integers
+    cert = [int(i) for i in np.flatnonzero(~data.uncertain)]
+    unc = [int(i) for i in np.flatnonzero(data.uncertain)]
     Q, R = ca.DM(np.asarray(task.Q)), ca.DM(np.asarray(task.R))
     rows: list[tuple[Any, float, float]] = []  # (expression, lower, upper); NaN = relaxation
     comp, ccc = [], []
@@ -191,7 +192,7 @@ def build_nlp(data: NLPData, task: Task, beta: float, q: float | None, options: 
             rows.append((y[i], 0.0, np.inf))
             comp.append(len(rows))
             rows.append((lk[i] * y[i], -np.inf, np.nan))
-        if unc.size:
+        if unc:
             var = ca.DM(data.V + SIGMA_FLOOR**2)
             for j in range(data.std.size):
                 dy = data.dD[j] @ xk + data.dE[j] @ uk + data.dF[j] @ lk + data.dh[j]

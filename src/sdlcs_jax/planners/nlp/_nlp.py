@@ -32,13 +32,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..._covariance import propagate_covariance
 from ..._errors import SolverMissingError
 from ..._lcs import SDLCS
+from ..._options import Method
 from ..._plan import Plan
 from ..._simulate import simulate
 from ..._task import Task
@@ -116,7 +117,7 @@ def solve_nlp(
     task: Task,
     settings: NLPSettings,
     *,
-    method: str,
+    method: Method,
     beta: float,
     delta_z: float | None = None,
     ccc_relaxation: tuple[float, ...] | None = None,
@@ -134,6 +135,8 @@ def solve_nlp(
     q = None
     schedule = (0.0,) * len(relaxation)
     if method == "ccc":
+        if delta_z is None or ccc_relaxation is None:  # CCC always passes both
+            raise ValueError("solve_nlp: method 'ccc' needs delta_z and ccc_relaxation")
         q = ccc_quantile(delta_z)
         schedule = ccc_relaxation
     state_constraints = settings.state_constraints
@@ -171,7 +174,8 @@ def solve_nlp(
     guess = np.clip(
         np.concatenate([u0.ravel(), x_guess[1:].ravel(), lam_guess.ravel()]), nlp.lbx, nlp.ubx
     )
-    stages, solve_time, multipliers, finite = [], 0.0, {}, True
+    stages, solve_time, finite = [], 0.0, True
+    multipliers: dict[str, Any] = {}  # the last finite stage's duals, to start the next
     for t, t_c in zip(relaxation, schedule, strict=True):
         start = time.perf_counter()
         sol = nlp.solver(
@@ -199,7 +203,7 @@ def solve_nlp(
     erm_value = float(np.sum(np.asarray(erm_expectation(lam[:, unc], y[:, unc], sigma))))
     record = {
         "beta": beta,
-        "delta_z": None if q is None else float(delta_z),
+        "delta_z": None if q is None or delta_z is None else float(delta_z),
         "relaxation": relaxation,
         "ccc_relaxation": None if q is None else schedule,
         "comp_tol": relaxation[-1],
@@ -214,7 +218,7 @@ def solve_nlp(
         "ipopt_status": word,
         "max_iter": int(settings.max_iter),
         "tol": float(settings.tol),
-        "casadi": ca.__version__,
+        "casadi": ca.__version__,  # type: ignore[attr-defined]  # not in casadi's stubs
     }
     return Plan(
         system=system,

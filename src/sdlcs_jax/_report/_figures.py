@@ -155,7 +155,7 @@ def _fan(ax, steps, samples, bands, planned, replay) -> None:
         ax.fill_between(steps, lo, hi, color=BAND_COLOUR, alpha=_band_alpha(level), lw=0)
     paths = samples[:SAMPLE_LINES]
     segments = np.stack([np.broadcast_to(steps, paths.shape), paths], axis=-1)
-    ax.add_collection(LineCollection(segments, colors=SAMPLE_COLOUR, lw=0.4, alpha=0.45))
+    ax.add_collection(LineCollection(list(segments), colors=SAMPLE_COLOUR, lw=0.4, alpha=0.45))
     ax.plot(steps, planned, color=PLAN_COLOUR, lw=1.6)
     ax.plot(steps, replay, color=REPLAY_COLOUR, lw=1.4, ls=(0, (4, 2)))
 
@@ -165,10 +165,11 @@ def _band_alpha(level: float) -> float:
 
 
 def _fan_legend(fig, levels: Sequence[float], paths: int) -> None:
+    from matplotlib.artist import Artist
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles = [
+    handles: list[Artist] = [
         Line2D([], [], color=PLAN_COLOUR, lw=1.6, label="planned mean x-bar"),
         Line2D([], [], color=REPLAY_COLOUR, lw=1.4, ls=(0, (4, 2)), label="noise-free replay"),
         Line2D([], [], color=SAMPLE_COLOUR, lw=0.6, label=f"{paths} sampled rollouts"),
@@ -187,11 +188,13 @@ FAN_GRID = _Grid(width=4.6, height=2.1, top=0.35, legend=0.5)
 def fans(view: PlanView):
     """Sampled state trajectories with quantile bands against every state bound."""
     plan, report, system = view.plan, view.report, view.plan.system
-    X, steps = report.trajectories, view.steps
+    X, report_bands, steps = report.trajectories, report.bands, view.steps
+    if X is None or report_bands is None:
+        raise ValueError("report: the fans need a report verified with keep > 0 (report_sampling)")
     nx = system.nx
     fig, axes = _figure(nx + len(view.other_rows), 2, FAN_GRID)
     for i, ax in enumerate(axes[:nx]):
-        bands = {lvl: (lo[:, i], hi[:, i]) for lvl, (lo, hi) in report.bands.items()}
+        bands = {lvl: (lo[:, i], hi[:, i]) for lvl, (lo, hi) in report_bands.items()}
         _fan(ax, steps, X[:, :, i], bands, np.asarray(plan.x)[:, i], view.replay.x[:, i])
         for bound in view.bounds:
             if bound.state == i:
@@ -204,7 +207,7 @@ def fans(view: PlanView):
         values = X @ G[l]
         bands = {
             lvl: tuple(np.quantile(values, q, axis=0) for q in ((1 - lvl) / 2, (1 + lvl) / 2))
-            for lvl in report.bands
+            for lvl in report_bands
         }
         _fan(ax, steps, values, bands, np.asarray(plan.x) @ G[l], view.replay.x @ G[l])
         name = plan.task.constraints[l].name
@@ -214,7 +217,7 @@ def fans(view: PlanView):
     for ax in axes:
         _step_axis(ax, view)
         ax.grid(alpha=0.3)
-    _fan_legend(fig, report.bands, min(SAMPLE_LINES, X.shape[0]))
+    _fan_legend(fig, list(report_bands), min(SAMPLE_LINES, X.shape[0]))
     return fig
 
 
@@ -322,10 +325,11 @@ PLAN_GRID = _Grid(width=4.6, height=1.9, top=0.35, legend=0.3)
 
 
 def _plan_legend(fig, entries) -> None:
+    from matplotlib.artist import Artist
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    handles = [
+    handles: list[Artist] = [
         Patch(color=c, alpha=0.35, label=label)
         if ls is None
         else Line2D([], [], color=c, lw=1.5, ls=ls, label=label)
@@ -425,6 +429,7 @@ SUMMARY_GRID = _Grid(width=4.6, height=4.6, left=0.9, right=2.0, top=0.2, bottom
 def obtained_vs_planned(views: Sequence[PlanView]):
     """Every plan that promises a Delta: the obtained probability against the promise."""
     promised = [v for v in views if v.report.planned_delta is not None]
+    delta = {id(v): float(v.report.planned_delta or 0.0) for v in promised}  # not None here
     fig, axes = _figure(1, 1, SUMMARY_GRID)
     ax = axes[0]
     floor = min((0.3 / v.report.samples for v in promised), default=1e-5)
@@ -433,7 +438,7 @@ def obtained_vs_planned(views: Sequence[PlanView]):
     dodge = {f: 1.0 + 0.06 * (i - (len(forms) - 1) / 2) for i, f in enumerate(forms)}
     for v in promised:
         r = v.report
-        x = r.planned_delta * dodge[v.contact_form]
+        x = delta[id(v)] * dodge[v.contact_form]
         colour = VERDICT_COLOURS[r.verdict]
         marker = SYSTEM_MARKERS[systems.index(v.plan.system.name) % len(SYSTEM_MARKERS)]
         ax.vlines(x, max(r.ci[0], floor), r.ci[1], color=colour, lw=1.2)
@@ -446,7 +451,7 @@ def obtained_vs_planned(views: Sequence[PlanView]):
             color=colour,
             mfc=colour if filled else "white",
         )
-    lo = min([floor] + [v.report.planned_delta / 2 for v in promised])
+    lo = min([floor] + [delta[id(v)] / 2 for v in promised])
     ax.plot([lo, 1.5], [lo, 1.5], color="k", lw=0.8, ls="--")
     ax.set_xscale("log")
     ax.set_yscale("log")

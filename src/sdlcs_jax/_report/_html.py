@@ -373,6 +373,7 @@ def _provenance(view: PlanView, meta: dict) -> str:
             ("V diagonal", _json(np.diag(np.asarray(system.V)))),
         ]
     )
+    kept = 0 if r.trajectories is None else r.trajectories.shape[0]
     verification = _kv_table(
         [
             ("samples", f"{r.samples:,}"),
@@ -380,7 +381,7 @@ def _provenance(view: PlanView, meta: dict) -> str:
             ("confidence", f"{r.confidence:g}"),
             ("events", esc(r.events)),
             ("LCP solver", esc(r.solver)),
-            ("sampled rollouts in the fans", f"{r.trajectories.shape[0]:,} (the first ones)"),
+            ("sampled rollouts in the fans", f"{kept:,} (the first ones)"),
             ("devices", str(r.devices)),
             ("wall time", f"{r.wall_s:.2f} s (compile {r.compile_s:.2f} s)"),
             ("rollouts/s", f"{r.rollouts_per_s:,.0f}"),

@@ -151,7 +151,10 @@ def _write_page(root: Path, view: PlanView, name: str) -> None:
 
 def _write_tree(root: Path, entries: Iterable[ReportEntry]) -> None:
     (root / PLANS_DIR).mkdir()
-    views, names, pages, seen = [], [], [], set()
+    views: list = []
+    names: list[str] = []
+    pages: list = []
+    seen: set[str] = set()
     # one drawing thread: the caller's verification (XLA, which releases the GIL) runs on
     # while a page is drawn, and matplotlib is only ever used from that one thread
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as drawer:

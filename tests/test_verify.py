@@ -5,7 +5,9 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from scipy import stats
@@ -14,6 +16,7 @@ import sdlcs_jax as sj
 from sdlcs_jax import systems
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._probability import clopper_pearson
+from sdlcs_jax._rollout import BLOCK
 from sdlcs_jax._verify import check, trajectories, verify
 
 DT = 0.1
@@ -129,13 +132,23 @@ def test_moments_match_analytic_propagation():
 
 
 def test_interval_coverage_over_repetitions():
-    """Clopper-Pearson coverage over 400 repetitions of 100 samples, p = 0.1 known exactly."""
+    """Clopper-Pearson coverage over 2000 repetitions of 100 verifier samples, p = 0.1 known
+    exactly: within 4 standard errors, from both sides, of the exact coverage at
+    (n, p) = (100, 0.1) (the binomial pmf summed over the k whose interval covers p), which is
+    0.9557 (the same with tests/test_intervals.py's bisection reference intervals).
+
+    Catches: an interval that always covers ([0, 1]) or the 90 % interval returned for 95 %;
+    verifier samples whose P is not 0.1 (the rollout's state noise scaled by 1.3).
+    """
     plan = terminal_plan(0.1)
-    flags = trajectories(plan, 40_000, seed=6)["violated"].reshape(400, 100)
-    covered = [lo <= 0.1 <= hi for lo, hi in (clopper_pearson(int(f.sum()), 100) for f in flags)]
-    # nominal 0.95 minus a slack of 3 binomial standard errors of the coverage estimate
-    slack = 3 * np.sqrt(0.95 * 0.05 / 400)
-    assert np.mean(covered) >= 0.95 - slack
+    reps, n = 2000, 100
+    flags = trajectories(plan, reps * n, seed=6)["violated"].reshape(reps, n)
+    covered = [lo <= 0.1 <= hi for lo, hi in (clopper_pearson(int(f.sum()), n) for f in flags)]
+    k = np.arange(n + 1)
+    inside = [lo <= 0.1 <= hi for lo, hi in (clopper_pearson(int(j), n) for j in k)]
+    exact = float(np.sum(stats.binom.pmf(k, n, 0.1)[inside]))
+    assert exact == pytest.approx(0.9557, abs=1e-4)
+    assert abs(np.mean(covered) - exact) < 4 * np.sqrt(exact * (1 - exact) / reps)
 
 
 def test_trajectories_are_the_verified_samples():
@@ -207,6 +220,178 @@ def test_check_stops_early():
     assert result.verdict == "PASS" and result.samples < 50_000
 
 
+# --- closed forms with contact ------------------------------------------------------------
+#
+# Two independent floors: y_i = x_i + h_i + lambda_i + v_i (F = I), x' = x + lambda + w (C = I),
+# so lambda_i = max(0, -q_i) and x'_i = max(x_i, -(h_i + v_i)) + w_i: a sample whose state
+# starts below the floor is pushed up to it. The floor h_1 is uncertain and channel 1 noisy.
+FLOOR_H = (0.1, 0.0)
+FLOOR_STD = 0.01  # std of h_1
+FLOOR_V = 1e-4  # variance of v_1
+FLOOR_W = 1e-4  # variance of w_i
+FLOOR_X0 = (-0.12, 0.02)
+FLOOR_SIGMA0 = (4e-4, 1e-4)
+FLOOR_EPS = 0.01
+
+
+def floor_model(p):
+    return sj.lcs(
+        A=np.eye(2),
+        B=np.zeros((2, 1)),
+        C=np.eye(2),
+        D=np.eye(2),
+        E=np.zeros((2, 1)),
+        F=np.eye(2),
+        h=sj._lcs.jnp.stack([p["h1"], p["h2"]]),
+    )
+
+
+FLOORS = sj.SDLCS(
+    floor_model,
+    {"h1": FLOOR_H[0], "h2": FLOOR_H[1]},
+    {"h1": FLOOR_STD},
+    W=FLOOR_W * np.eye(2),
+    V=np.diag([FLOOR_V, 0.0]),
+    name="floors_test",
+    contact_names=("floor1", "floor2"),
+)
+
+
+def floor_plan(b1, lo2=0.005, horizon=1):
+    """Terminal x1_N <= b1 and x2_N >= lo2; zero inputs."""
+    task = sj.Task(
+        horizon=horizon,
+        dt=DT,
+        x0=FLOOR_X0,
+        Sigma0=np.diag(FLOOR_SIGMA0),
+        Q=np.zeros((2, 2)),
+        R=[[1.0]],
+        constraints=[
+            sj.upper(0, b1, 2, 0.1, "terminal", "x1_N"),
+            sj.lower(1, lo2, 2, 0.1, "terminal", "x2_N"),
+        ],
+        epsilon=FLOOR_EPS,
+        big_m=100.0,
+        lambda_u=[1.0, 1.0],
+        delta=0.2,
+    )
+    return plan_from_inputs(FLOORS, task, np.zeros((horizon, 1)))
+
+
+def floor_one_step_truth(b1, lo2):
+    """Exact one-step probabilities by quadrature over w (scipy.integrate, no sampling)."""
+    from scipy import integrate
+
+    sw = np.sqrt(FLOOR_W)
+    s0 = np.sqrt(FLOOR_SIGMA0)
+    s_floor = np.sqrt(FLOOR_STD**2 + FLOOR_V)  # std of -(h_1 + v_1)
+
+    def below(c, t):  # P(max(x0_1, floor_1) <= c - t)
+        return stats.norm.cdf((c - t - FLOOR_X0[0]) / s0[0]) * stats.norm.cdf(
+            (c - t + FLOOR_H[0]) / s_floor
+        )
+
+    p1 = 1 - integrate.quad(lambda t: stats.norm.pdf(t, 0, sw) * below(b1, t), -1, 1)[0]
+
+    def under(t):  # P(max(x0_2, -h_2) < lo2 - t)
+        c = lo2 - t
+        return stats.norm.cdf((c - FLOOR_X0[1]) / s0[1]) if c > -FLOOR_H[1] else 0.0
+
+    p2 = integrate.quad(
+        lambda t: stats.norm.pdf(t, 0, sw) * under(t), -1, 1, points=[lo2 + FLOOR_H[1]]
+    )[0]
+    # contact: y_i = max(q_i, 0) <= epsilon, i.e. q_i <= epsilon
+    sq1 = np.sqrt(FLOOR_SIGMA0[0] + FLOOR_STD**2 + FLOOR_V)
+    c1 = stats.norm.cdf((FLOOR_EPS - FLOOR_X0[0] - FLOOR_H[0]) / sq1)
+    c2 = stats.norm.cdf((FLOOR_EPS - FLOOR_X0[1] - FLOOR_H[1]) / s0[1])
+    return p1, p2, c1, c2
+
+
+@pytest.mark.parametrize("b1, replay_violates", [(-0.09, False), (-0.11, True)])
+def test_contact_closed_form(b1, replay_violates):
+    """One step on the two floors, every reported rate against its exact value (quadrature
+    over w; the modes from the Gaussian q): P(violation) and per constraint, the modes'
+    agreement with the plan per channel and jointly, the noise-free replay's verdict
+    (b1 = -0.11 lies below the floor at -0.1, so even the replay violates), and both
+    intervals against independent references. Bounds: 4 binomial standard errors.
+
+    Catches: the contact force dropped from the rollout's C lambda; the contact mode taken
+    as y <= 0 instead of y <= epsilon; the channels of mode_agreement_per_channel swapped;
+    the terminal step left out of replay_violates; the Wilson interval at another level.
+    """
+    from test_intervals import clopper_pearson_reference, wilson_reference
+
+    lo2 = 0.005
+    p1, p2, c1, c2 = floor_one_step_truth(b1, lo2)
+    plan = floor_plan(b1, lo2)
+    # the plan's modes are the nominal replay's: floor 1 in contact (q = -0.02), floor 2 not
+    np.testing.assert_array_equal(np.asarray(plan.z), [[True, False]])
+    n = 200_000
+    report = verify(plan, n, seed=8)
+
+    def close(got, p):
+        assert abs(got - p) < 4 * np.sqrt(p * (1 - p) / n) + 1e-12, (got, p)
+
+    joint = 1 - (1 - p1) * (1 - p2)  # independent coordinates
+    close(report.probability, joint)
+    close(report.per_constraint["x1_N"], p1)
+    close(report.per_constraint["x2_N"], p2)
+    assert report.per_step[0] == 0.0 and report.per_step[1] == report.probability
+    agree1, agree2 = c1, 1 - c2  # plan z = (contact, no contact)
+    close(report.mode_agreement_per_channel["floor1"], agree1)
+    close(report.mode_agreement_per_channel["floor2"], agree2)
+    close(report.mode_agreement, agree1 * agree2)
+    assert report.replay_violates is replay_violates
+    assert report.lcp_failures == 0 and report.failed_solves == 0
+    k = report.violations
+    assert report.ci == pytest.approx(clopper_pearson_reference(k, n, 0.95), rel=1e-9)
+    assert report.wilson == pytest.approx(wilson_reference(k, n, 0.95), rel=1e-9)
+
+
+class FailsInContact(sj.lcp.AbstractLCPSolver):
+    """The exact (diagonal) solution, reported as failed wherever floor 1 is in contact."""
+
+    def init(self, F):
+        return sj.lcp.Diagonal().init(F)
+
+    def compute(self, state, q):
+        from sdlcs_jax.lcp._solution import RESULTS, code, results_from_codes
+
+        sol = sj.lcp.Diagonal().compute(state, q)
+        codes = sj._lcs.jnp.where(
+            q[0] < 0, code(RESULTS.max_steps_reached), code(RESULTS.successful)
+        )
+        return sj.lcp.Solution(sol.lam, sol.y, results_from_codes(codes), sol.stats)
+
+
+def test_failed_lcps_are_violations_never_dropped():
+    """Two steps on the floors with a solver that fails whenever floor 1 is pushed
+    (q_1 < 0, i.e. lambda_1 > 0 since F = I): every count against the samples' own records.
+    A failed sample is a violation even where its constraints hold; failed_solves counts the
+    failed LCPs (a sample can fail at both steps), lcp_failures the samples.
+
+    Catches: failures left out of the violation count; failed_solves counted per sample;
+    failed samples dropped from the sample count.
+    """
+    plan = floor_plan(-0.07, horizon=2)
+    n, seed = 20_000, 9
+    solver = FailsInContact()
+    report = verify(plan, n, seed=seed, solver=solver)
+    rec = trajectories(plan, n, seed=seed, solver=solver)
+    failed = rec["lam"][:, :, 0] > 0  # (S, N)
+    bad = (rec["x"][:, 2, 0] > -0.07) | (rec["x"][:, 2, 1] < 0.005)
+    assert report.samples == n
+    assert report.failed_solves == int(failed.sum())
+    assert report.lcp_failures == int(failed.any(axis=1).sum())
+    assert report.violations == int((bad | failed.any(axis=1)).sum())
+    np.testing.assert_array_equal(rec["violated"], bad | failed.any(axis=1))
+    # the case that matters is present: failed samples whose constraints hold, and samples
+    # that fail at both steps
+    assert np.sum(failed.any(axis=1) & ~bad) > 1000
+    assert np.sum(failed.all(axis=1)) > 1000
+    assert report.failed_solves > report.lcp_failures
+
+
 def test_replay_deviation_reported():
     plan = terminal_plan(0.1)
     assert verify(plan, 1000).replay_max_dev < 1e-12
@@ -249,19 +434,92 @@ def test_plans_of_one_system_share_a_compilation():
     assert len(_verify._COMPILED) == before
 
 
+STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
+# One stored contact="lcp" plan per benchmark whose P(violation) is well inside (0, 1): the
+# cartpole's and the dual manipulators' MIQPCC plans (0.07 to 0.15); the sliding box's
+# MIQPCC plans sit below 0.01, so its nominal lcp plan (0.50) stands in.
+CROSS_CHECK_PLANS = {
+    "cartpole_softwalls": "cartpole_softwalls_miqpcc_lcp_d0.1.json",
+    "sliding_box": "sliding_box_nominal_lcp.json",
+    "dual_manipulators": "dual_manipulators_miqpcc_lcp_d0.2.json",
+}
+CROSS_CHECK_SAMPLES = BLOCK
+
+
+def rollout_draws(plan, samples, seed):
+    """The verifier's own draws of its first `samples` samples, in physical units: parameters,
+    x0, w (S, N, nx) and v (S, N, nc); the factors checked against the covariances here."""
+    from sdlcs_jax import _rollout
+
+    system, task = plan.system, plan.task
+    spec = _rollout.make_spec(system, task, "all")
+    for L, cov in ((spec.L0, task.Sigma0), (spec.Lw, system.W), (spec.Lv, system.V)):
+        np.testing.assert_allclose(L @ L.T, np.asarray(cov), rtol=1e-12, atol=1e-300)
+    key = jax.random.key(seed)
+    draw = jax.jit(lambda b: _rollout._draw(spec, key, b, BLOCK, 1.0))
+    parts = [draw(b) for b in range(-(-samples // BLOCK))]
+    theta, e0, w, v = (np.concatenate([np.asarray(p[i]) for p in parts], axis=-1) for i in range(4))
+    params = {
+        name: spec.unc_mean[j] + spec.unc_std[j] * theta[j] for j, name in enumerate(spec.unc_names)
+    }
+    x0 = np.asarray(task.x0)[:, None] + spec.L0 @ e0  # (nx, S)
+    w = np.einsum("ir,krs->ski", spec.Lw, w)
+    v = np.einsum("ir,krs->ski", spec.Lv, v)
+    return params, x0.T, w, v
+
+
 @pytest.mark.parametrize("name", systems.names())
-def test_benchmark_agrees_with_numpy_reference(name):
-    """Verifier vs an independent numpy loop (its own random numbers, Python Lemke)."""
+def test_benchmark_agrees_with_numpy_reference_sample_by_sample(name):
+    """The JAX rollouts against a numpy loop (numpy Lemke, one sample and step at a time)
+    replaying the verifier's own draws: every state of every sample, and every sample's
+    verdict (the constraints evaluated here), on a stored plan with P well inside (0, 1).
+
+    With the same draws a verifier whose P differs by 0.01 must flip 1 % of the samples; all
+    1024 agree, which such a verifier does with probability below 0.99^1024 = 3e-5.
+
+    Catches (each on all three systems): the JAX rollout's contact forces 1 % too large in
+    C lambda, its state noise w scaled by 0.9, or its terminal-step violations dropped.
+    """
+    from sdlcs_jax.lcp import numpy_lemke
+
+    plan = sj.load_plan(STORED / CROSS_CHECK_PLANS[name])
+    assert plan.settings["contact"] == "lcp"
+    n, seed = CROSS_CHECK_SAMPLES, 5
+    fast = trajectories(plan, n, seed)
+    params, x0, w, v = rollout_draws(plan, n, seed)
+    # every sample's matrices from the model (the physics, by design shared), then numpy alone
+    mats = jax.jit(jax.vmap(plan.system.matrices))(params).as_dict()  # field -> (S, ...)
+    u = np.asarray(plan.u)
+    G, b, _, active = plan.task.constraint_arrays()
+    ref_x = np.empty_like(fast["x"])
+    ref_violated = np.empty(n, dtype=bool)
+    for s in range(n):
+        A, B, C, g, D, E, F, h = (mats[f][s] for f in ("A", "B", "C", "g", "D", "E", "F", "h"))
+        x = ref_x[s]
+        x[0] = x0[s]
+        for k in range(plan.task.horizon):
+            lam, _, status, _ = numpy_lemke(F, D @ x[k] + E @ u[k] + h + v[s, k])
+            assert status == "success", (s, k)
+            x[k + 1] = A @ x[k] + B @ u[k] + C @ lam + g + w[s, k]
+        ref_violated[s] = np.any((x @ G.T > b).T & active)
+    np.testing.assert_allclose(fast["x"], ref_x, rtol=0, atol=1e-9)
+    assert np.array_equal(fast["violated"], ref_violated)  # (the verifier counts these flags:
+    # test_trajectories_are_the_verified_samples)
+    p = ref_violated.mean()
+    assert 0.05 < p < 0.95, p  # well inside (0, 1): the comparison sees both verdicts
+
+
+def test_numpy_verifier_matches_closed_form():
+    """`verify_numpy` (its own random numbers, the speed baseline) on the contact-free plan of
+    known P = 0.1: |p-hat - 0.1| < 4 sigma at 2000 samples.
+
+    Catches: verify_numpy drawing x0 without Sigma0, or skipping the terminal step.
+    """
     from sdlcs_jax._reference import verify_numpy
 
-    plan = _benchmark_plan(name)
-    n_ref = 400
-    ref = verify_numpy(plan, n_ref, seed=0)
-    fast = verify(plan, 20_000, seed=0)
-    p = (ref["violations"] + fast.violations) / (n_ref + fast.samples)
-    se = np.sqrt(max(p * (1 - p), 1e-4) * (1 / n_ref + 1 / fast.samples))
-    assert abs(ref["violations"] / n_ref - fast.probability) < 4 * se
-    assert fast.lcp_failures == 0
+    ref = verify_numpy(terminal_plan(0.1), 2000, seed=0)
+    assert ref["lcp_failures"] == 0 and ref["samples"] == 2000
+    assert abs(ref["violations"] / 2000 - 0.1) < 4 * np.sqrt(0.1 * 0.9 / 2000)
 
 
 def _benchmark_plan(name):

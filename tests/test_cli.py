@@ -70,6 +70,7 @@ def test_systems_lists_unstated_values(capsys):
 
 
 def test_verify_table_and_json(plan_dir, tmp_path, capsys):
+    """Catches: a report missing a field, or verify exiting 0 although its plans FAIL."""
     out_json = tmp_path / "report.json"
     status = main(
         ["verify", str(plan_dir), "--samples", "2000", "--quiet", "--json", str(out_json)]
@@ -99,8 +100,40 @@ def test_verify_table_and_json(plan_dir, tmp_path, capsys):
     for rec in report["results"]:
         assert required <= set(rec)
         assert rec["samples"] == 2000 and len(rec["ci"]) == 2
-    verdicts = [r["verdict"] for r in report["results"]]
-    assert status == (1 if "FAIL" in verdicts else 0)
+    # this open-loop input drives the cart past its bound in every sample (see
+    # test_check_runs_entries): both plans FAIL, and so does the command
+    assert [r["verdict"] for r in report["results"]] == ["FAIL", "FAIL"]
+    assert [r["violation_probability"] for r in report["results"]] == [1.0, 1.0]
+    assert status == 1
+
+
+STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
+PASSES = "cartpole_softwalls_miqpcc_lcp_d0.5.json"  # P = 0.115, planned 0.5
+FAILS = "cartpole_softwalls_miqpcc_d0.5.json"  # P = 1: the paper form on the exact LCP
+NO_DELTA = "sliding_box_erm_b1000.json"  # ERM promises no Delta (P = 0.50)
+
+
+@pytest.mark.parametrize(
+    "names, verdicts, status",
+    [
+        ([PASSES], ["PASS"], 0),
+        ([FAILS], ["FAIL"], 1),
+        ([NO_DELTA], ["NO_DELTA"], 0),
+        ([PASSES, NO_DELTA], ["PASS", "NO_DELTA"], 0),
+        ([PASSES, FAILS], ["PASS", "FAIL"], 1),
+    ],
+)
+def test_verify_exit_status_follows_the_verdicts(tmp_path, capsys, names, verdicts, status):
+    """PASS and NO_DELTA exit 0, any FAIL exits 1 (the stored plans' verdicts are far from
+    their Delta at 2000 samples: the CI is [0.10, 0.13] or [0.998, 1]).
+
+    Catches: the exit status computed from the first plan only, or a FAIL that exits 0.
+    """
+    out_json = tmp_path / "r.json"
+    argv = ["verify", *(str(STORED / n) for n in names), "--samples", "2000", "--quiet"]
+    assert main([*argv, "--json", str(out_json)]) == status
+    assert [r["verdict"] for r in json.loads(out_json.read_text())["results"]] == verdicts
+    capsys.readouterr()
 
 
 def test_verify_malformed_file_exit_2_names_field_and_writes_nothing(plan_dir, tmp_path, capsys):
@@ -204,6 +237,23 @@ expect = "PASS"
     assert "MISMATCH" in out and "1/2 checks as expected" in out
 
 
+@pytest.mark.parametrize("expect, status", [("FAIL", 0), ("PASS", 1)])
+def test_check_exit_status(plan_dir, tmp_path, capsys, expect, status):
+    """One entry: 0 when the verdict is the expected one, 1 when it differs.
+
+    Catches: a check command that exits 0 on a mismatch, or 1 on a match.
+    """
+    f = _write_checks(
+        tmp_path,
+        '[[check]]\nplan = "plans/a.json"\ndelta = 0.5\nmax_samples = 20000\n'
+        f'expect = "{expect}"\n',
+    )
+    assert main(["check", str(f), "--quiet"]) == status
+    out = capsys.readouterr().out
+    assert re.search(r"^a\s+0\.5\s+all\s+[\d,]+\s+1\.0000\s+FAIL\s+" + expect, out, re.M), out
+    assert ("MISMATCH" in out) == (status == 1)
+
+
 @pytest.mark.parametrize(
     "body, message",
     [
@@ -244,6 +294,24 @@ def test_plan_bad_option_exit_2_one_line(capsys, tmp_path, extra, option, messag
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith(f"sdlcs plan: error: argument {option}: {message}"), err
+    assert not out.exists()
+
+
+def test_plan_infeasible_exit_1_with_the_diagnosis(capsys, tmp_path):
+    """The paper's lambda_u = M = 100 makes the cartpole infeasible (Lemma 1, README): exit
+    status 1, the pre-check's diagnosis on stderr, no file.
+
+    Catches: an infeasible plan reported as a usage error (2) or as success (0).
+    """
+    out = tmp_path / "p.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--lambda-u", "100", "-o", str(out)]
+    assert main(argv) == 1
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert captured.err.startswith(
+        "sdlcs plan: InfeasibleError: the MIQPCC is infeasible (pre-check, Lemma 1)"
+    )
+    assert "possible with lambda_u <= 36.6" in captured.err
     assert not out.exists()
 
 
@@ -297,13 +365,14 @@ def test_plan_quiet_prints_nothing(capsys, tmp_path):
 
 
 def test_verify_quiet_suppresses_progress(plan_dir, capsys, monkeypatch):
+    """Catches: --quiet ignored, or changing the results or the exit status (1: a.json FAILs)."""
     # progress bars go to stderr when it is a terminal: pretend it is one
     monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
     argv = ["verify", str(plan_dir / "a.json"), "--samples", "2000"]
-    assert main(argv) in (0, 1)
+    assert main(argv) == 1  # a.json FAILs (test_verify_table_and_json)
     loud = capsys.readouterr()
     assert "verify cartpole_softwalls [" in loud.err
-    assert main([*argv, "--quiet"]) in (0, 1)
+    assert main([*argv, "--quiet"]) == 1
     quiet = capsys.readouterr()
     assert quiet.err == ""
 
@@ -314,18 +383,53 @@ def test_verify_quiet_suppresses_progress(plan_dir, capsys, monkeypatch):
 
 
 @pytest.mark.parametrize("quiet", [False, True])
-def test_paper_plans_quiet(monkeypatch, capsys, tmp_path, quiet):
-    import sdlcs_jax.paper
+def test_paper_plans_for_real(capsys, tmp_path, quiet):
+    """The cheapest entry of the paper's set, planned for real (the cartpole's nominal plan in
+    the paper's contact form, about 2 s): one file, named as the stored one, with the stored
+    plan's optimum; one line per plan written unless --quiet.
 
-    def fake_write(out_dir, system_names, methods, *, contacts, time_limit, log):
-        log(f"{out_dir}/x.json: status=optimal")
-        return []
-
-    monkeypatch.setattr(sdlcs_jax.paper, "write_paper_plans", fake_write)
-    argv = ["paper-plans", "--out", str(tmp_path), "--systems", "sliding_box"]
+    Catches: --systems/--methods/--contacts not narrowing the set, a wrong file name, or
+    --quiet ignored (or the line lost without it).
+    """
+    argv = ["paper-plans", "--out", str(tmp_path), "--systems", "cartpole_softwalls"]
+    argv += ["--methods", "nominal", "--contacts", "paper"]
     assert main(argv + ["--quiet"] * quiet) == 0
     out = capsys.readouterr().out
-    assert out == ("" if quiet else f"{tmp_path}/x.json: status=optimal\n")
+    path = tmp_path / "cartpole_softwalls_nominal.json"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+    if quiet:
+        assert out == ""
+    else:
+        assert re.fullmatch(
+            rf"{re.escape(str(path))}: status=optimal objective=\S+ gap=\S+ \(\S+ s\)\n", out
+        )
+    plan, stored = load_plan(path), load_plan(STORED / path.name)
+    assert plan.method == "nominal" and plan.settings["contact"] == "paper"
+    assert plan.objective == pytest.approx(stored.objective, rel=2e-4)
+
+
+def test_compare_for_real(tmp_path, capsys):
+    """`sdlcs compare` on the stored cartpole plans at 300 samples: the Markdown it prints is
+    the file it writes, and its numbers are the verifier's (one row recomputed here).
+
+    Catches: compare ignoring --samples or --seed, or printing a table other than the one it
+    writes.
+    """
+    from sdlcs_jax import verify
+
+    argv = ["compare", "cartpole_softwalls", "--plans", str(STORED), "--samples", "300"]
+    assert main([*argv, "--seed", "3", "--out", str(tmp_path), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert (tmp_path / "cartpole_softwalls.md").read_text() == out
+    data = json.loads((tmp_path / "cartpole_softwalls.json").read_text())
+    assert data["samples"] == 300 and data["seed"] == 3 and len(data["rows"]) == 14
+    row = next(
+        r for r in data["rows"] if r["method"] == "miqpcc (contact=lcp)" and r["value"] == 0.5
+    )
+    report = verify(load_plan(STORED / PASSES), 300, 3)
+    assert row["all"] == {"p": report.probability, "ci": list(report.ci)}
+    assert row["objective"] == load_plan(STORED / PASSES).objective
+    assert f"| miqpcc (contact=lcp) | Delta = 0.5 | optimal | {report.probability:.3f} [" in out
 
 
 def _sdlcs() -> Path:
@@ -348,6 +452,10 @@ def test_version(capsys):
 
 
 def test_subprocess_verify(plan_dir):
+    """Through the interpreter: the row and exit status 1 (a.json FAILs).
+
+    Catches: verify exiting 0 although a plan FAILs.
+    """
     proc = subprocess.run(
         [
             sys.executable,
@@ -362,11 +470,11 @@ def test_subprocess_verify(plan_dir):
         capture_output=True,
         text=True,
     )
-    assert proc.returncode in (0, 1), proc.stderr
+    assert proc.returncode == 1, proc.stderr  # a.json FAILs
     assert "cartpole_softwalls" in proc.stdout and "P(viol)" in proc.stdout
-
-
-STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
+    assert re.search(
+        r"^a\s+cartpole_softwalls\s+open_loop\s+0\.5\s+1,000\s+1\.0000", proc.stdout, re.M
+    )
 
 
 def test_unpromised_methods_get_no_verdict(tmp_path, capsys):

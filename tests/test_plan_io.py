@@ -1,12 +1,16 @@
 """Plan files: exact round trips, strict validation with precise messages, fuzzing."""
 
 import copy
+import dataclasses
 import json
+import math
 import os
 import re
 import tempfile
 from pathlib import Path
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -14,6 +18,7 @@ from hypothesis import strategies as st
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
+from sdlcs_jax._lcs import AffineModel
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._plan_io import (
     load_plan,
@@ -63,16 +68,155 @@ def _custom_plan():
     return plan_from_inputs(system, task, np.full((5, 1), 0.3))
 
 
-def _assert_same(a, b):
-    for field in ("u", "x", "lam", "z", "Sigma_x", "psi"):
-        np.testing.assert_array_equal(np.asarray(getattr(a, field)), np.asarray(getattr(b, field)))
-    assert a.method == b.method and a.status == b.status and a.objective == b.objective
-    for f in "ABCDEFgh":
-        np.testing.assert_array_equal(getattr(a.system.nominal, f), getattr(b.system.nominal, f))
-    assert a.system.params == b.system.params and a.system.param_std == b.system.param_std
-    assert a.task.constraints == b.task.constraints and a.task.delta == b.task.delta
-    np.testing.assert_array_equal(a.task.u_min, b.task.u_min)
-    np.testing.assert_array_equal(a.task.u_max, b.task.u_max)
+def _assert_same(a, b, where="plan"):
+    """Every field of `a` equals `b`'s, walked from the dataclass fields (eqx.Module included),
+    so that a field added to Plan, SDLCS, LCS, Task or StateConstraint is compared too: arrays
+    exactly with their dtype, scalars exactly with their type. Models: the same benchmark
+    function, or the same matrices at the nominal and at shifted parameters (a user's model
+    reloads as the exact `AffineModel`)."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), (where, type(a), type(b))
+        for f in dataclasses.fields(a):
+            _assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, (np.ndarray, jax.Array)):
+        assert isinstance(b, (np.ndarray, jax.Array)), where
+        assert np.asarray(a).dtype == np.asarray(b).dtype, where
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=where)
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and list(a) == list(b), (where, a, b)
+        for key in a:
+            _assert_same(a[key], b[key], f"{where}[{key!r}]")
+    elif isinstance(a, (tuple, list)):
+        assert type(a) is type(b) and len(a) == len(b), (where, a, b)
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _assert_same(x, y, f"{where}[{i}]")
+    elif callable(a):
+        assert where.endswith(".model"), where
+        if a is not b:  # a user's model, reloaded as its AffineModel
+            assert isinstance(b, AffineModel), where
+    elif isinstance(a, float) and math.isnan(a):
+        assert isinstance(b, float) and math.isnan(b), where
+    else:
+        assert type(a) is type(b) and a == b, (where, a, b)
+    if where == "plan":
+        s, t = a.system, b.system
+        if s.model is not t.model:
+            shifted = {p: s.params[p] + 3 * std for p, std in s.param_std.items()}
+            for params in (None, shifted):
+                got, want = t.matrices(params).as_dict(), s.matrices(params).as_dict()
+                for key in want:
+                    np.testing.assert_allclose(got[key], want[key], rtol=1e-13, atol=1e-16)
+
+
+def _block_wall(p):
+    """A user's model: a block against a soft wall of uncertain stiffness and position."""
+    z = jnp.zeros_like(p["m"])
+    A, B, C, g = sj.euler(
+        jnp.array([[z, z + 1], [z, z]]),
+        jnp.array([[z], [1 / p["m"]]]),
+        jnp.array([[z], [-1 / p["m"]]]),
+        0.05,
+    )
+    return sj.lcs(
+        A,
+        B,
+        C,
+        jnp.array([[z - 1, z]]),
+        jnp.zeros((1, 1)),
+        jnp.array([[p["inv_k"]]]),
+        jnp.array([p["d"]]),
+        g,
+    )
+
+
+@pytest.fixture(scope="module")
+def planned():
+    """Two real MIQPCC plans (SCIP) with every field set: non-zero Sigma0, Sigma_x and psi,
+    sigma_y = "parametric", contact = "lcp", the planner's settings; the benchmark cartpole
+    (finite input bounds) and a user's system (one-sided input bound, V != 0, two uncertain
+    parameters, a constraint on given steps, Q != 0)."""
+    from sdlcs_jax.plan import plan_miqpcc
+
+    system, task = systems.get("cartpole_softwalls", 0.5, u_bound=6.0, sigma_y="parametric")
+    cartpole = plan_miqpcc(
+        system, task.replace(Sigma0=1e-8 * np.eye(4)), contact="lcp", time_limit=60
+    )
+    wall = sj.SDLCS(
+        _block_wall,
+        {"m": 1.0, "inv_k": 1 / 20.0, "d": 0.1},
+        {"inv_k": 1e-4, "d": 1e-4},
+        W=np.diag([5e-4**2, 1e-3**2]),
+        V=[[1e-8]],
+        name="block_wall",
+        state_names=("position", "velocity"),
+        input_names=("push",),
+        contact_names=("wall",),
+    )
+    r = 0.1 / 40
+    task = sj.Task(
+        horizon=20,
+        dt=0.05,
+        x0=[0.0, 0.5],
+        Sigma0=np.diag([1e-8, 2e-8]),
+        Q=0.1 * np.eye(2),
+        R=[[0.1]],
+        u_min=[-1.0],
+        u_max=None,
+        constraints=(
+            sj.upper(0, 0.14, 2, r, "running", "max_compression"),
+            *sj.two_sided(0, 0.07, 0.11, 2, r, "terminal", "position_N"),
+            *sj.two_sided(1, -0.05, 0.05, 2, r, "terminal", "velocity_N"),
+            sj.StateConstraint((1.0, 0.5), 0.3, r, (3, 5), "mixed"),
+        ),
+        epsilon=0.005,
+        big_m=100.0,
+        lambda_u=[5.0],
+        delta=0.1,
+        sigma_y="parametric",
+    )
+    return {"cartpole": cartpole, "user": plan_miqpcc(wall, task, contact="lcp", time_limit=60)}
+
+
+def _zero_leaves(value, where="plan") -> set[str]:
+    """The array fields that are all zero (a round trip of zeros proves little)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return set().union(
+            *(
+                _zero_leaves(getattr(value, f.name), f"{where}.{f.name}")
+                for f in dataclasses.fields(value)
+            )
+        )
+    if isinstance(value, (np.ndarray, jax.Array)) and not np.any(np.asarray(value)):
+        return {where}
+    return set()
+
+
+# The fields the planner's plans leave at zero, and why (every other array field is non-zero).
+ZERO_FIELDS = {
+    # the cartpole: no complementarity noise, no input in y, Q = 0 (MODELS.md), no drift
+    "cartpole": {"plan.system.V", "plan.system.nominal.E", "plan.system.nominal.g", "plan.task.Q"},
+    "user": {"plan.system.nominal.E", "plan.system.nominal.g"},
+}
+
+
+@pytest.mark.parametrize("name", ["cartpole", "user"])
+def test_planner_plan_round_trips_every_field(planned, tmp_path, name):
+    """A real planner plan through the file: every field of every dataclass compared.
+
+    Catches (the reader mutated): sigma_y reset to "paper", a settings entry dropped,
+    solve_time not read back, dt rounded, the state names reversed.
+    """
+    plan = planned[name]
+    assert _zero_leaves(plan) == ZERO_FIELDS[name]
+    assert plan.status == "optimal" and plan.task.sigma_y == "parametric"
+    assert plan.settings["contact"] == "lcp" and len(plan.settings) > 10
+    assert np.asarray(plan.z).any() and not np.asarray(plan.z).all()
+    path = tmp_path / "p.json"
+    save_plan(plan, path)
+    back = load_plan(path)
+    _assert_same(plan, back)
+    save_plan(back, tmp_path / "q.json")
+    assert (tmp_path / "q.json").read_text() == path.read_text()
 
 
 @pytest.mark.parametrize("make", [_plan, _custom_plan, lambda: _plan("dual_manipulators")])

@@ -39,7 +39,11 @@ def cartpole_plans():
 
 
 def test_state_chance_constraint_matches_analytic_probability():
-    """a^T xbar <= b - alpha kappa  <=>  P(a^T x > b) <= risk, with equality on the boundary."""
+    """a^T xbar <= b - alpha kappa  <=>  P(a^T x > b) <= risk, with equality on the boundary:
+    analytically, and by the verifier's sampling of x0 ~ N(xbar, Sigma).
+
+    Catches: the verifier's x0 spread 10 % too wide (p-hat off by more than 5 sigma).
+    """
     rng = np.random.default_rng(0)
     S = rng.normal(size=(3, 3))
     Sigma = S @ S.T + 0.1 * np.eye(3)
@@ -77,10 +81,12 @@ def test_state_chance_constraint_matches_analytic_probability():
         mean = coef.state_rhs[0, 0] / 1.0  # a mean on the boundary: a^T xbar = b - alpha kappa
         p_exact = norm.sf((b - mean) / kappa)
         assert p_exact == pytest.approx(risk, rel=1e-9)
-        # and by sampling (fixed key): |p_hat - p| < 5 sigma
+        # and by the verifier's Monte Carlo of x0 ~ N(xbar, Sigma) from a mean on the boundary
+        # (fixed seed): |p_hat - p| < 5 sigma
+        on_boundary = task.replace(x0=a * mean / (a @ a))
+        plan = sj.plan_from_inputs(system, on_boundary, np.zeros((1, 1)))
         n = 400_000 if risk >= 1e-2 else 4_000_000
-        samples = rng.normal(mean, kappa, size=n)
-        p_hat = np.mean(samples > b)
+        p_hat = sj.verify(plan, n, seed=3).probability
         assert abs(p_hat - risk) < 5 * np.sqrt(risk * (1 - risk) / n)
 
 
@@ -135,8 +141,29 @@ def test_sigma_y_readings_by_hand():
 # --- plans ---------------------------------------------------------------------------------
 
 
+def independent_covariance(system, task):
+    r"""MODELS.md's recursion in numpy: $\Sigma_{k+1} = A\Sigma_k A^\top +
+    \Sigma_{C\lambda}(\lambda_u) + W$, $\Sigma_0$ = Sigma0, where $\Sigma_{C\lambda}$ is
+    diagonal, row i: $\sum_j \sigma_j^2 (\sum_l |\partial C_{il}/\partial\theta_j|
+    \lambda_{u,l})^2$, $\partial C/\partial\theta_j$ by central differences of the model
+    (the benchmarks are affine in their parameters)."""
+    A = np.asarray(system.nominal.A)
+    lu = np.asarray(task.lambda_u)
+    var = np.zeros(system.nx)
+    for p, std in system.param_std.items():
+        step = 1e-3 * abs(system.params[p])
+        up = np.asarray(system.matrices({p: system.params[p] + step}).C)
+        dn = np.asarray(system.matrices({p: system.params[p] - step}).C)
+        var += (std * (np.abs((up - dn) / (2 * step)) @ lu)) ** 2
+    S = [np.asarray(task.Sigma0, dtype=float)]
+    for _ in range(task.horizon):
+        S.append(A @ S[-1] @ A.T + np.diag(var) + np.asarray(system.W))
+    return np.array(S)
+
+
 def _check_plan_by_hand(plan, tol=1e-6):
-    """Every constraint of the paper's MIQPCC, re-derived from the plan's own fields."""
+    """Every constraint of the paper's MIQPCC, re-derived from the plan's own fields and the
+    state covariance propagated here (the plan's Sigma_x must equal it)."""
     system, task = plan.system, plan.task
     m = system.nominal.as_dict()
     u, x, lam, z = (np.asarray(a) for a in (plan.u, plan.x, plan.lam, plan.z))
@@ -154,7 +181,8 @@ def _check_plan_by_hand(plan, tol=1e-6):
     assert np.all(y[~z] >= eps + eta * ps[~z] - tol) and np.all(y[~z] <= task.big_m + tol)
     assert np.all(u <= np.asarray(task.u_max) + tol) and np.all(u >= np.asarray(task.u_min) - tol)
     G, b, risk, active = task.constraint_arrays()
-    Sx = np.asarray(plan.Sigma_x)
+    Sx = independent_covariance(system, task)
+    np.testing.assert_allclose(np.asarray(plan.Sigma_x), Sx, rtol=1e-12, atol=1e-18)
     for l in range(len(b)):
         for k in np.flatnonzero(active[l]):
             kappa = np.sqrt(G[l] @ Sx[k] @ G[l])
@@ -166,6 +194,7 @@ def _check_plan_by_hand(plan, tol=1e-6):
 
 
 def test_plans_satisfy_their_own_constraints(cartpole_plans):
+    """Catches: the planner's covariance propagated as A^T S A, or with 0.9 W."""
     for delta, plan in cartpole_plans.items():
         assert plan.method == "miqpcc" and plan.status == "optimal", delta
         assert plan.gap <= 1e-4

@@ -7,6 +7,7 @@ import sys
 import numpy as np
 import pytest
 from scipy.stats import norm
+from test_lcp import brute_force
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
@@ -94,6 +95,22 @@ def nominal_problem_violation(system, task, u, x, lam):
         "inputs": pos(np.concatenate([np.asarray(task.u_min) - u, u - np.asarray(task.u_max)])),
         "terminal": pos(G[term] @ x[-1] - b[term]),
     }
+
+
+def independent_replay(plan):
+    """The noise-free replay of plan.u from x0 at the nominal matrices, each LCP solved by
+    enumerating its complementary bases (tests/test_lcp.py's numpy reference); where an LCP
+    has several solutions (sticking friction) they must move the state alike."""
+    m = plan.system.nominal.as_dict()
+    u = np.asarray(plan.u)
+    X = [np.asarray(plan.task.x0, dtype=float)]
+    for k in range(plan.task.horizon):
+        q = m["D"] @ X[-1] + m["E"] @ u[k] + m["h"]
+        pushes = [m["C"] @ lam for _, lam in brute_force(m["F"], q)]
+        assert pushes, k
+        assert all(np.allclose(c, pushes[0], rtol=0, atol=1e-9) for c in pushes), k
+        X.append(m["A"] @ X[-1] + m["B"] @ u[k] + pushes[0] + m["g"])
+    return np.array(X)
 
 
 def check_own_constraints(plan, *, ccc_delta_z=None):
@@ -315,16 +332,27 @@ def test_missing_casadi_raises_solver_missing_with_the_install_hint(monkeypatch)
 
 
 def test_non_convergence_is_reported_and_the_plan_returned():
+    """Catches: replay_check's deviation measured on the first state alone."""
     system, task = problem("dual_manipulators")
     plan = plan_erm(system, task, max_iter=2)
     assert plan.status == "maximum_iterations_exceeded"
     assert not plan.optimal
     assert plan.settings["ipopt_status"] == "Maximum_Iterations_Exceeded"
     assert np.all(np.isfinite(np.asarray(plan.u)))
-    replay_check(plan)  # still verifiable
+    # still verifiable: its replay runs, and measures what an independent replay measures
+    check = replay_check(plan)
+    X = independent_replay(plan)
+    assert check.trajectory.ok
+    np.testing.assert_allclose(check.trajectory.x, X, rtol=0, atol=1e-9)
+    assert check.deviation == pytest.approx(np.abs(X - np.asarray(plan.x)).max(), rel=1e-9)
 
 
 def test_benchmark_plans_and_table():
+    """The replays and the table against a replay computed here (brute-force LCP).
+
+    Catches: replay_check replaying from x0 = 0, reporting the plan's terminal error as the
+    replay's, or the table printing the plan's error in the replay's column.
+    """
     runs = benchmark_plans(["sliding_box"], horizon=HORIZON["sliding_box"])
     assert [(r.method, r.beta) for r in runs] == [
         ("erm", 1e3),
@@ -332,9 +360,20 @@ def test_benchmark_plans_and_table():
         ("erm", 1e5),
         ("ccc", 1e3),
     ]
-    for r in runs:
-        traj = sj.simulate(r.plan.system, r.plan.task.x0, r.plan.u)
-        np.testing.assert_allclose(r.replay.trajectory.x, traj.x)
-        assert r.replay.deviation == pytest.approx(np.max(np.abs(traj.x - np.asarray(r.plan.x))))
     table = format_table(runs)
-    assert table.count("\n") == len(runs) + 1 and "sliding_box" in table
+    assert table.count("\n") == len(runs) + 1
+    for r, row in zip(runs, table.splitlines()[2:], strict=True):
+        X = independent_replay(r.plan)
+        np.testing.assert_allclose(r.replay.trajectory.x, X, rtol=0, atol=1e-9)
+        G, b, _, _ = r.plan.task.constraint_arrays()
+        term = r.plan.task.terminal_mask()
+        err = max(float(np.max(G[term] @ X[-1] - b[term])), 0.0)
+        plan_err = max(float(np.max(G[term] @ np.asarray(r.plan.x)[-1] - b[term])), 0.0)
+        assert r.replay.terminal_error == pytest.approx(err, abs=1e-9)
+        assert r.replay.plan_terminal_error == pytest.approx(plan_err, abs=1e-12)
+        assert r.replay.reached == (err <= 1e-6)
+        dev = np.abs(X - np.asarray(r.plan.x)).max()
+        assert r.replay.deviation == pytest.approx(dev, rel=1e-9)
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[0] == "sliding_box" and cells[2] == f"{r.beta:.0e}"
+        assert cells[-3:] == [f"{err:.2e}", "yes" if err <= 1e-6 else "no", f"{dev:.2e}"]

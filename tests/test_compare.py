@@ -13,7 +13,6 @@ from scipy import stats
 
 from sdlcs_jax import compare, systems
 from sdlcs_jax._compare import (
-    PAPER_RESULTS,
     paper_settings,
     plan_filename,
 )
@@ -66,7 +65,23 @@ def test_every_method_has_a_row_in_markdown_and_json(compared):
     assert sorted(p.name for p in out.iterdir()) == [f"{SYSTEM}.json", f"{SYSTEM}.md"]
 
 
+# The paper's Table I (cartpole with soft walls, 1000 samples), copied from the paper's text:
+# "Obtained Delta & 0.190 & 0.147 & 0.085 & 0.020" and "0.75 & 1.0 & 1.0 & 0.91".
+PAPER_TABLE_I = {
+    ("miqpcc", 0.5): 0.190,
+    ("miqpcc", 0.2): 0.147,
+    ("miqpcc", 0.1): 0.085,
+    ("miqpcc", 0.02): 0.020,
+    ("erm", 1e3): 0.75,
+    ("erm", 1e4): 1.0,
+    ("erm", 1e5): 1.0,
+    ("ccc", 0.5): 0.91,
+}
+
+
 def test_rows_use_the_stored_plans_and_the_papers_numbers(compared):
+    """Catches: a paper number mistyped in PAPER_RESULTS, or given to the contact="lcp" or
+    nominal rows (which the paper does not have)."""
     _, _, data = compared
     settings = paper_settings(SYSTEM)
     assert len(settings) == len(data["rows"]) == len(CARTPOLE_ROWS)
@@ -74,8 +89,10 @@ def test_rows_use_the_stored_plans_and_the_papers_numbers(compared):
         stored = load_plan(PLANS / plan_filename(SYSTEM, method, value, contact))
         assert stored.method == method
         assert row["objective"] == stored.objective and row["plan_status"] == stored.status
-        expected = PAPER_RESULTS[SYSTEM][method][value] if method != "nominal" else None
-        assert row["paper"] == (expected if contact == "paper" else None)
+        expected = (
+            PAPER_TABLE_I[method, value] if contact == "paper" and method != "nominal" else None
+        )
+        assert row["paper"] == expected
 
 
 def test_intervals_are_clopper_pearson_and_contain_the_estimates(compared):

@@ -166,9 +166,35 @@ def test_with_delta_scales_risks():
 
 
 def test_system_is_a_pytree_with_static_model():
+    """Arrays are the leaves, the model and the parameter values static: a jitted function
+    of the system traces once for systems that differ only in their arrays (W here), and
+    once more for other parameter values; flatten and unflatten give the system back.
+
+    Catches: W made a static field, or the parameter values made dynamic leaves.
+    """
     import jax
 
     system, _ = systems.get("sliding_box")
-    leaves = jax.tree_util.tree_leaves(system)
+    leaves, treedef = jax.tree_util.tree_flatten(system)
     assert all(isinstance(leaf, jnp.ndarray) for leaf in leaves)
-    assert hash(jax.tree_util.tree_structure(system)) is not None
+    noisier = system.replace(W=4 * np.asarray(system.W))
+    other_mu = system.replace(params={"mu": 0.2})
+    assert jax.tree_util.tree_structure(noisier) == treedef
+    assert hash(jax.tree_util.tree_structure(noisier)) == hash(treedef)
+    assert jax.tree_util.tree_structure(other_mu) != treedef
+    traces = []
+
+    @jax.jit
+    def noise_trace(s):
+        traces.append(s.params["mu"])
+        return jnp.trace(s.W)
+
+    assert float(noise_trace(system)) == pytest.approx(float(jnp.trace(system.W)))
+    assert float(noise_trace(noisier)) == pytest.approx(4 * float(jnp.trace(system.W)))
+    assert traces == [0.1]
+    noise_trace(other_mu)
+    assert traces == [0.1, 0.2]
+    back = jax.tree_util.tree_unflatten(treedef, leaves)
+    assert back.model is system.model and back.params == system.params
+    for key, value in system.nominal.as_dict().items():
+        np.testing.assert_array_equal(back.nominal.as_dict()[key], value)

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 from scipy.stats import norm
-from test_lcp import brute_force
+from test_lcp import independent_replay
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
@@ -95,22 +95,6 @@ def nominal_problem_violation(system, task, u, x, lam):
         "inputs": pos(np.concatenate([np.asarray(task.u_min) - u, u - np.asarray(task.u_max)])),
         "terminal": pos(G[term] @ x[-1] - b[term]),
     }
-
-
-def independent_replay(plan):
-    """The noise-free replay of plan.u from x0 at the nominal matrices, each LCP solved by
-    enumerating its complementary bases (tests/test_lcp.py's numpy reference); where an LCP
-    has several solutions (sticking friction) they must move the state alike."""
-    m = plan.system.nominal.as_dict()
-    u = np.asarray(plan.u)
-    X = [np.asarray(plan.task.x0, dtype=float)]
-    for k in range(plan.task.horizon):
-        q = m["D"] @ X[-1] + m["E"] @ u[k] + m["h"]
-        pushes = [m["C"] @ lam for _, lam in brute_force(m["F"], q)]
-        assert pushes, k
-        assert all(np.allclose(c, pushes[0], rtol=0, atol=1e-9) for c in pushes), k
-        X.append(m["A"] @ X[-1] + m["B"] @ u[k] + pushes[0] + m["g"])
-    return np.array(X)
 
 
 def check_own_constraints(plan, *, ccc_delta_z=None):

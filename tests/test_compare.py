@@ -1,18 +1,22 @@
 """The paper's comparison (`sdlcs_jax.compare`) and the stored plans it reads: every method's
 row, intervals against an independent Clopper-Pearson, a loadable and reproducible JSON, an
 atomic Markdown write; and the stored N = 20 plans of verify/plans against their own
-constraints, re-derived here in numpy."""
+constraints, re-derived here in numpy, and their noise-free replays against the README."""
 
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy import stats
+from test_lcp import independent_replay
+from test_plan import check_plan_by_hand
 
-from sdlcs_jax import compare, systems
+from sdlcs_jax import compare, simulate, systems
 from sdlcs_jax._compare import (
+    LCP_VARIANT_TASK,
     paper_settings,
     plan_filename,
 )
@@ -166,10 +170,34 @@ BASELINE_FILES = sorted(p.name for p in PLANS.glob("*_erm_b*.json")) + sorted(
     p.name for p in PLANS.glob("*_ccc_z*.json")
 )
 NOMINAL_FILES = sorted(p.name for p in PLANS.glob("*_nominal*.json"))
+MIQPCC_FILES = sorted(p.name for p in PLANS.glob("*_miqpcc_*.json"))
 
 
 def test_the_stored_files_are_the_ones_expected():
-    assert len(BASELINE_FILES) == 12 and len(NOMINAL_FILES) == 6
+    assert len(BASELINE_FILES) == 12 and len(NOMINAL_FILES) == 6 and len(MIQPCC_FILES) == 24
+
+
+@pytest.mark.parametrize("name", MIQPCC_FILES)
+def test_stored_miqpcc_plan_satisfies_its_own_constraints(name):
+    """Every constraint of the MIQPCC re-derived from the file (tests/test_plan.py's
+    check_plan_by_hand: dynamics, bounds, modes in either contact form, the back-offs with
+    Sigma_x and psi computed there, the cost), and the settings the file name states.
+
+    Catches: a stored plan edited (an input moved by 0.01, or psi doubled).
+    """
+    plan = load_plan(PLANS / name)
+    system, lcp, delta = re.fullmatch(r"(\w+?)_miqpcc(_lcp)?_d([\d.]+)\.json", name).groups()
+    contact = "lcp" if lcp else "paper"
+    assert plan.method == "miqpcc" and plan.system.name == system and plan.task.horizon == 20
+    assert plan.settings["contact"] == contact and plan.task.delta == float(delta)
+    if contact == "lcp" and system in LCP_VARIANT_TASK:
+        assert np.asarray(plan.task.u_max).tolist() == [LCP_VARIANT_TASK[system]["u_bound"]]
+    # proven optimal, except the sliding box (no proof within 60 s; docs/planner.md)
+    if system == "sliding_box":
+        assert plan.status == "time_limit" and plan.gap < 0.05
+    else:
+        assert plan.status == "optimal" and plan.gap <= plan.settings["mip_gap"]
+    check_plan_by_hand(plan)
 
 
 @pytest.mark.parametrize("name", BASELINE_FILES)
@@ -212,3 +240,54 @@ def test_stored_nominal_plan_satisfies_its_own_constraints(name, tol=1e-6):
     Q, R = np.asarray(task.Q), np.asarray(task.R)
     J = np.einsum("ki,ij,kj->", x[:-1], Q, x[:-1]) + np.einsum("ki,ij,kj->", u, R, u)
     assert plan.objective == pytest.approx(J, rel=1e-6, abs=1e-9)
+
+
+# The README's replay claims ("Results"), as measured on the stored plans. Paper form: the
+# largest deviation, on which state, and its range over the four Deltas (the README quotes
+# 0.24 rad/s and 0.45 m/s; the dual manipulators' Delta = 0.2 plan deviates 0.37 m/s). The
+# sliding box deviates 2.5e-3 m/s and keeps every constraint. contact="lcp": the largest
+# deviation per system (the README says "to 1e-7"; the dual manipulators' stiff arm contacts
+# leave up to 1.5e-5 m/s, the MIQP's feasibility tolerance through lambda / k).
+PAPER_FORM_REPLAY = {
+    "cartpole_softwalls": ("pole_rate", 0.22, 0.25),  # [rad/s]
+    "sliding_box": ("box_vel", 0.0, 3e-3),  # [m/s]
+    "dual_manipulators": ("box_vel", 0.36, 0.47),  # [m/s]
+}
+LCP_FORM_REPLAY = {"cartpole_softwalls": 1e-6, "sliding_box": 1e-9, "dual_manipulators": 2e-5}
+
+
+@pytest.mark.parametrize(
+    "name", MIQPCC_FILES + [n for n in NOMINAL_FILES if n.endswith("_lcp.json")]
+)
+def test_stored_plans_replay_as_the_readme_says(name):
+    """The noise-free replay on the exact LCP (computed here by basis enumeration, and
+    `simulate`'s the same): the paper-form MIQPCC plans of the cartpole and the dual
+    manipulators leave the plan by the README's deviation and miss their terminal set (so
+    every sample violates); the sliding box's stay within 3e-3 and violate nothing; every
+    contact="lcp" plan follows its plan (MIQPCC plans violate nothing; the nominal plan
+    ends on its terminal boundary, within 1e-6).
+
+    Catches: simulate's contact force 1 % off; a stored lcp plan edited (an input moved by
+    0.01).
+    """
+    plan = load_plan(PLANS / name)
+    system, task = plan.system, plan.task
+    X = independent_replay(plan)
+    np.testing.assert_allclose(simulate(system, task.x0, plan.u).x, X, rtol=0, atol=1e-7)
+    dev = np.abs(X - np.asarray(plan.x)).max(axis=0)
+    G, b, _, active = task.constraint_arrays()
+    excess = np.where(active, (X @ G.T - b).T, -np.inf)  # (L, N+1): > 0 is a violation
+    term = task.terminal_mask()
+    if plan.settings["contact"] == "paper":
+        state, lo, hi = PAPER_FORM_REPLAY[system.name]
+        assert system.state_names[int(dev.argmax())] == state
+        assert lo < dev.max() < hi, dev.max()
+        misses = excess[term].max() > 0
+        assert misses == (system.name != "sliding_box")
+        assert excess.max() <= 0 or misses
+    else:
+        assert dev.max() < LCP_FORM_REPLAY[system.name], dev.max()
+        if plan.method == "miqpcc":
+            assert excess.max() <= 0
+        else:
+            assert abs(excess[term].max()) < 1e-6

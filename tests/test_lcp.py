@@ -48,6 +48,31 @@ def brute_force(F, q, tol=1e-9, cond_max=1e9):
     return out
 
 
+def independent_replay(plan):
+    """The noise-free replay of `plan.u` from x0 at the nominal matrices, every LCP solved by
+    `brute_force`: of its tolerance-feasible solutions the most nearly exact one (at q ~ 0,
+    lambda = 0 and lambda = -q / F both pass the tolerance), and every exact one must move
+    the state alike (sticking friction: lambda+ = lambda- is free, C lambda is not)."""
+    m = plan.system.nominal.as_dict()
+    u = np.asarray(plan.u)
+    X = [np.asarray(plan.task.x0, dtype=float)]
+    for k in range(plan.task.horizon):
+        q = m["D"] @ X[-1] + m["E"] @ u[k] + m["h"]
+        sols = [lam for _, lam in brute_force(m["F"], q)]
+        assert sols, k
+        scale = 1.0 + np.abs(q).max()
+        misfit = [
+            max(-np.min(q + m["F"] @ lam), np.max(np.abs(lam * (q + m["F"] @ lam))), 0.0)
+            for lam in sols
+        ]
+        best = sols[int(np.argmin(misfit))]
+        for lam, e in zip(sols, misfit, strict=True):
+            if e <= 1e-12 * scale:
+                np.testing.assert_allclose(m["C"] @ lam, m["C"] @ best, rtol=0, atol=1e-9)
+        X.append(m["A"] @ X[-1] + m["B"] @ u[k] + m["C"] @ best + m["g"])
+    return np.array(X)
+
+
 def distinct(solutions, atol=1e-7):
     kept = []
     for _, lam in solutions:

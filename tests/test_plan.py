@@ -3,6 +3,7 @@ paper's constraints re-derived from the plan's fields, monotonicity in Delta, th
 problem, and the exact simulator (cartpole, about 1-2 s per solve)."""
 
 import json
+from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
@@ -11,6 +12,7 @@ from scipy.stats import norm
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
+from sdlcs_jax._compare import LCP_VARIANT_TASK, make_paper_plan, plan_filename
 from sdlcs_jax.plan import (
     coefficients,
     paper_plans,
@@ -141,43 +143,63 @@ def test_sigma_y_readings_by_hand():
 # --- plans ---------------------------------------------------------------------------------
 
 
-def independent_covariance(system, task):
-    r"""MODELS.md's recursion in numpy: $\Sigma_{k+1} = A\Sigma_k A^\top +
-    \Sigma_{C\lambda}(\lambda_u) + W$, $\Sigma_0$ = Sigma0, where $\Sigma_{C\lambda}$ is
-    diagonal, row i: $\sum_j \sigma_j^2 (\sum_l |\partial C_{il}/\partial\theta_j|
-    \lambda_{u,l})^2$, $\partial C/\partial\theta_j$ by central differences of the model
+def _worst_case_std(system, field, lambda_u):
+    r"""Per row i of `field` (C or F): $\sqrt{\sum_j \sigma_j^2 (\sum_l |\partial M_{il} /
+    \partial\theta_j| \lambda_{u,l})^2}$, the derivatives by central differences of the model
     (the benchmarks are affine in their parameters)."""
-    A = np.asarray(system.nominal.A)
-    lu = np.asarray(task.lambda_u)
-    var = np.zeros(system.nx)
+    var = 0.0
     for p, std in system.param_std.items():
         step = 1e-3 * abs(system.params[p])
-        up = np.asarray(system.matrices({p: system.params[p] + step}).C)
-        dn = np.asarray(system.matrices({p: system.params[p] - step}).C)
-        var += (std * (np.abs((up - dn) / (2 * step)) @ lu)) ** 2
+        up = np.asarray(getattr(system.matrices({p: system.params[p] + step}), field))
+        dn = np.asarray(getattr(system.matrices({p: system.params[p] - step}), field))
+        var = var + (std * (np.abs((up - dn) / (2 * step)) @ np.asarray(lambda_u))) ** 2
+    return np.sqrt(var)
+
+
+def independent_covariance(system, task):
+    r"""MODELS.md's recursion in numpy: $\Sigma_{k+1} = A\Sigma_k A^\top +
+    \Sigma_{C\lambda}(\lambda_u) + W$, $\Sigma_0$ = Sigma0, $\Sigma_{C\lambda}$ diagonal with
+    the worst-case variance of each row of $C\lambda$."""
+    A = np.asarray(system.nominal.A)
+    step_noise = np.diag(_worst_case_std(system, "C", task.lambda_u) ** 2 * np.ones(system.nx))
     S = [np.asarray(task.Sigma0, dtype=float)]
     for _ in range(task.horizon):
-        S.append(A @ S[-1] @ A.T + np.diag(var) + np.asarray(system.W))
+        S.append(A @ S[-1] @ A.T + step_noise + np.asarray(system.W))
     return np.array(S)
 
 
-def _check_plan_by_hand(plan, tol=1e-6):
-    """Every constraint of the paper's MIQPCC, re-derived from the plan's own fields and the
-    state covariance propagated here (the plan's Sigma_x must equal it)."""
+def independent_psi(system, task):
+    r"""$\psi_{k,i} = \sqrt{\Sigma_{y,ii}}$ of the paper's reading (assumption 3): only
+    $F\lambda$ random, at $\lambda_u$, plus V; the same at every step."""
+    assert task.sigma_y == "paper"
+    var = _worst_case_std(system, "F", task.lambda_u) ** 2 + np.diag(np.asarray(system.V))
+    return np.broadcast_to(np.sqrt(var), (task.horizon, system.nc))
+
+
+def check_plan_by_hand(plan, tol=1e-6):
+    """Every constraint of the paper's MIQPCC (either contact form), re-derived from the
+    plan's own fields and the state covariance and psi computed here (the plan's must equal
+    them)."""
     system, task = plan.system, plan.task
+    # (plan files older than the sigma_x option carry no such setting: the paper's)
+    assert plan.settings.get("sigma_x", "paper") == "paper" and task.sigma_y == "paper"
     m = system.nominal.as_dict()
     u, x, lam, z = (np.asarray(a) for a in (plan.u, plan.x, plan.lam, plan.z))
     N, nc = task.horizon, system.nc
     theta = task.delta / (2 * N * nc)
     zeta, eta = norm.ppf(1 - theta / 2), norm.ppf(1 - theta)
-    ps = np.asarray(plan.psi)
+    ps = independent_psi(system, task)
+    np.testing.assert_allclose(np.asarray(plan.psi), ps, rtol=1e-9, atol=1e-15)
     eps, lu = task.epsilon, np.asarray(task.lambda_u)
     np.testing.assert_allclose(x[0], np.asarray(task.x0), atol=tol)
-    np.testing.assert_allclose(x[1:], x[:-1] @ m["A"].T + u @ m["B"].T + lam @ m["C"].T, atol=tol)
+    dyn = x[:-1] @ m["A"].T + u @ m["B"].T + lam @ m["C"].T + m["g"]
+    np.testing.assert_allclose(x[1:], dyn, atol=tol)
     y = x[:-1] @ m["D"].T + u @ m["E"].T + lam @ m["F"].T + m["h"]
     assert np.all(lam >= -tol) and np.all(lam <= lu + tol)
     assert np.all(lam[~z] <= tol)  # no contact: lambda = 0 (lambda <= M z0)
-    assert np.all(y[z] >= zeta * ps[z] - tol) and np.all(y[z] <= eps - zeta * ps[z] + tol)
+    # contact: ybar in [zeta psi, epsilon - zeta psi] (the paper's form) or ybar = 0 ("lcp")
+    lo, hi = (zeta * ps, eps - zeta * ps) if plan.settings["contact"] == "paper" else (0 * ps,) * 2
+    assert np.all(y[z] >= lo[z] - tol) and np.all(y[z] <= hi[z] + tol)
     assert np.all(y[~z] >= eps + eta * ps[~z] - tol) and np.all(y[~z] <= task.big_m + tol)
     assert np.all(u <= np.asarray(task.u_max) + tol) and np.all(u >= np.asarray(task.u_min) - tol)
     G, b, risk, active = task.constraint_arrays()
@@ -198,7 +220,7 @@ def test_plans_satisfy_their_own_constraints(cartpole_plans):
     for delta, plan in cartpole_plans.items():
         assert plan.method == "miqpcc" and plan.status == "optimal", delta
         assert plan.gap <= 1e-4
-        _check_plan_by_hand(plan)
+        check_plan_by_hand(plan)
         # the cartpole starts touching wall 2: contact at the first step
         assert bool(np.asarray(plan.z)[0, 1])
 
@@ -230,7 +252,7 @@ def test_tightening_keeps_the_optimum(cartpole_plans):
     tight = cartpole_plans[0.5]
     assert paper.settings["big_m"] == "constant"
     assert paper.objective == pytest.approx(tight.objective, rel=2e-4)
-    _check_plan_by_hand(paper)
+    check_plan_by_hand(paper)
 
 
 def test_warm_start_from_a_plan(cartpole_plans):
@@ -265,6 +287,38 @@ def test_lcp_contact_removes_the_replay_mismatch():
         dev[name] = np.abs(replay.x - np.asarray(plan.x)).max()
     assert dev["lcp"] < 1e-6 < 1e-2 < dev["paper"]
     assert exact.settings["contact"] == "lcp"
+
+
+STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
+
+
+def _same_plan(got, stored, what):
+    """The same optimum: the objective within the MIP gap, the same modes, the same inputs."""
+    assert got.status == stored.status == "optimal", what
+    assert got.objective == pytest.approx(stored.objective, rel=2e-4), what
+    np.testing.assert_array_equal(np.asarray(got.z), np.asarray(stored.z), err_msg=what)
+    np.testing.assert_allclose(np.asarray(got.u), np.asarray(stored.u), atol=1e-4, err_msg=what)
+
+
+@pytest.mark.slow
+def test_stored_cartpole_plans_are_what_the_planner_makes_today(cartpole_plans):
+    """The CI gate (checks.toml) re-checks what the stored plans do, not that the planner
+    still makes them: the cartpole's ten stored MIQPCC and nominal plans, re-planned here
+    (SCIP, about a second each; the paper-form MIQPCC plans are the module's fixture).
+
+    Catches: a planner change that moves an optimum, e.g. zeta computed from theta instead
+    of theta / 2, or the lcp variant's input bound changed (7 N for 6 N).
+    """
+    for delta, plan in cartpole_plans.items():
+        _same_plan(plan, sj.load_plan(STORED / f"{CARTPOLE}_miqpcc_d{delta:g}.json"), delta)
+    options = LCP_VARIANT_TASK[CARTPOLE]
+    for _, delta, plan in paper_plans([CARTPOLE], time_limit=60, contact="lcp", **options):
+        _same_plan(plan, sj.load_plan(STORED / f"{CARTPOLE}_miqpcc_lcp_d{delta:g}.json"), delta)
+    for contact in ("paper", "lcp"):
+        plan = make_paper_plan(CARTPOLE, "nominal", None, time_limit=60, contact=contact)
+        _same_plan(
+            plan, sj.load_plan(STORED / plan_filename(CARTPOLE, "nominal", None, contact)), contact
+        )
 
 
 # --- failure paths ---------------------------------------------------------------------------

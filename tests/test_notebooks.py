@@ -11,7 +11,9 @@ compiled by one notebook is reused by the next (measured: 92 s -> 74 s for the f
 The figure check runs in the same execution: a first cell (added in memory only) selects the
 Agg backend, under which `plt.show()` neither displays nor closes a figure, and a last cell
 runs `figure_problems` (its source sent to the kernel) on every open figure and prints the
-result for the test to assert on.
+result for the test to assert on. A cell after it prints a few of the notebook's own
+numbers, which `check_numbers` checks against the library (run here with the notebook's
+settings) and independent references.
 """
 
 import inspect
@@ -102,6 +104,92 @@ print({MARKER!r} + _json.dumps(dict(axes=_checked, problems=_problems)))
 """
 
 
+# One number (or a few) of each notebook, read from its kernel after the run and checked in
+# this process against the library or an independent reference (`check_numbers`).
+PROBE = "NOTEBOOK-NUMBERS "
+PROBES = {
+    "01_quickstart": """\
+_numbers = dict(
+    samples=SAMPLES,
+    violations=report.violations,
+    paper_replay_dev=paper_report.replay_max_dev,
+    paper_probability=paper_report.probability,
+)
+""",
+    "02_paper_reproduction": """\
+_row = next(
+    r
+    for r in tables["cartpole_softwalls"]["rows"]
+    if r["method"] == "miqpcc (contact=lcp)" and r["value"] == 0.5
+)
+_numbers = dict(samples=TABLE_SAMPLES, p=_row["all"]["p"], ci=_row["all"]["ci"])
+""",
+    "03_statistics": """\
+_numbers = dict(
+    samples=SAMPLES,
+    sweep=[
+        dict(delta=s["delta"], p=s["report"].probability, ci=list(s["report"].ci),
+             objective=s["plan"].objective)
+        for s in sweep
+    ],
+    coverage=float(exact_coverage(sj.clopper_pearson, 100, np.array([0.1]))[0]),
+)
+""",
+    "04_own_system": """\
+import os as _os
+
+sj.save_plan(plans["lcp", 0.1], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "04.json"))
+_numbers = dict(samples=SAMPLES, violations=reports["lcp", 0.1].violations,
+                replay_dev=reports["lcp", 0.1].replay_max_dev)
+""",
+}
+
+
+def probe_cell(stem: str) -> str:
+    return PROBES[stem] + f"print({PROBE!r} + _json.dumps(_numbers))\n"
+
+
+def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
+    """The notebook's numbers against the library, run here with the notebook's settings."""
+    from test_intervals import clopper_pearson_reference, exact_coverage
+    from test_lcp import independent_replay
+    from test_plan import check_plan_by_hand
+
+    import sdlcs_jax as sj
+
+    plans = NOTEBOOK_DIR.parent / "verify" / "plans"
+    lcp = sj.load_plan(plans / "cartpole_softwalls_miqpcc_lcp_d0.5.json")
+    if stem == "01_quickstart":
+        # the verified plan's count, and the paper-form plan's replay (0.24 rad/s, README)
+        assert got["violations"] == sj.verify(lcp, got["samples"], seed=0).violations
+        paper = sj.load_plan(plans / "cartpole_softwalls_miqpcc_d0.5.json")
+        dev = np.abs(independent_replay(paper) - np.asarray(paper.x)).max()
+        assert got["paper_replay_dev"] == pytest.approx(dev, rel=1e-9) and dev > 0.2
+        assert got["paper_probability"] == 1.0
+    elif stem == "02_paper_reproduction":
+        report = sj.verify(lcp, got["samples"], seed=0)
+        assert got["p"] == report.probability and got["ci"] == list(report.ci)
+    elif stem == "03_statistics":
+        # the live sweep re-plans the stored contact="lcp" plans, and crosses the diagonal
+        # between Delta = 0.1 (kept) and 0.02 (not kept), as the README says (near 0.06)
+        sweep = {s["delta"]: s for s in got["sweep"]}
+        assert set(sweep) >= {0.5, 0.1, 0.02}
+        for delta in (0.5, 0.1, 0.02):
+            stored = sj.load_plan(plans / f"cartpole_softwalls_miqpcc_lcp_d{delta:g}.json")
+            assert sweep[delta]["objective"] == pytest.approx(stored.objective, rel=2e-4)
+            assert sweep[delta]["p"] == sj.verify(stored, got["samples"], seed=0).probability
+        assert sweep[0.1]["ci"][1] < 0.1 and sweep[0.02]["ci"][0] > 0.02
+        ref = exact_coverage(clopper_pearson_reference, 100, np.array([0.1]))[0]
+        assert got["coverage"] == pytest.approx(ref, abs=1e-9)
+    elif stem == "04_own_system":
+        plan = sj.load_plan(probe_dir / "04.json")
+        check_plan_by_hand(plan)  # the planned block-wall plan, re-derived constraint by constraint
+        assert got["violations"] == sj.verify(plan, got["samples"], seed=0).violations
+        assert got["replay_dev"] < 1e-6  # contact="lcp" follows its plan
+    else:
+        raise AssertionError(f"no numbers checked for {stem}")
+
+
 def test_notebooks_exist():
     names = [p.name for p in NOTEBOOKS]
     for expected in (
@@ -147,6 +235,7 @@ def notebook_env(tmp_path_factory):
         JUPYTER_PLATFORM_DIRS="1",
         JAX_COMPILATION_CACHE_DIR=str(root / "jax_cache"),
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        SDLCS_PROBE_DIR=str(root),
     )
     return str(root), env
 
@@ -154,6 +243,9 @@ def notebook_env(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path, notebook_env, monkeypatch, record_property):
+    """Catches: a cell error, an unlabelled figure, and a notebook whose numbers are not the
+    library's: 03's sweep planned at 7 N instead of the stored plans' 6 N, 01 or 02 verifying
+    with another seed, 04's contact="lcp" plans made in the paper's form."""
     jupyter_path, env = notebook_env
     # Read when nbclient's kernel manager looks the kernel spec up (it goes first in the path).
     monkeypatch.setenv("JUPYTER_PATH", jupyter_path)
@@ -161,6 +253,7 @@ def test_notebook_runs(path, notebook_env, monkeypatch, record_property):
     nb = nbformat.read(path, as_version=4)
     nb.cells.insert(0, nbformat.v4.new_code_cell(FIRST_CELL))
     nb.cells.append(nbformat.v4.new_code_cell(LAST_CELL))
+    nb.cells.append(nbformat.v4.new_code_cell(probe_cell(path.stem)))
     client = nbclient.NotebookClient(
         nb,
         timeout=TIMEOUT_S,
@@ -180,17 +273,22 @@ def test_notebook_runs(path, notebook_env, monkeypatch, record_property):
         if output.output_type == "error"
     ]
     assert not errors, errors
-    lines = [
-        line
-        for output in nb.cells[-1].outputs
-        if output.output_type == "stream"
-        for line in output.text.splitlines()
-        if line.startswith(MARKER)
-    ]
-    assert len(lines) == 1, nb.cells[-1].outputs
-    check = json.loads(lines[0][len(MARKER) :])
+
+    def printed(cell, marker):
+        lines = [
+            line
+            for output in cell.outputs
+            if output.output_type == "stream"
+            for line in output.text.splitlines()
+            if line.startswith(marker)
+        ]
+        assert len(lines) == 1, cell.outputs
+        return json.loads(lines[0][len(marker) :])
+
+    check = printed(nb.cells[-2], MARKER)
     assert check["axes"] > 0, f"{path.name}: no figure was checked"
     assert not check["problems"], f"{path.name}:\n" + "\n".join(check["problems"])
+    check_numbers(path.stem, printed(nb.cells[-1], PROBE), Path(env["SDLCS_PROBE_DIR"]))
 
 
 # The check itself, on figures built to pass and to fail it (in this process, no kernel).

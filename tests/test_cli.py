@@ -250,8 +250,9 @@ def test_check_exit_status(plan_dir, tmp_path, capsys, expect, status):
     )
     assert main(["check", str(f), "--quiet"]) == status
     out = capsys.readouterr().out
-    assert re.search(r"^a\s+0\.5\s+all\s+[\d,]+\s+1\.0000\s+FAIL\s+" + expect, out, re.M), out
-    assert ("MISMATCH" in out) == (status == 1)
+    (row,) = [line for line in out.splitlines() if line.startswith("a ")]
+    mark = "MISMATCH" if status else "ok"
+    assert re.search(rf"^a\s+0\.5\s+all\s.*\s1\.0000\s.*\sFAIL\s+{expect}\s+{mark}\s*$", row), row
 
 
 @pytest.mark.parametrize(

@@ -122,9 +122,16 @@ _row = next(
     for r in tables["cartpole_softwalls"]["rows"]
     if r["method"] == "miqpcc (contact=lcp)" and r["value"] == 0.5
 )
-_numbers = dict(samples=TABLE_SAMPLES, p=_row["all"]["p"], ci=_row["all"]["ci"])
+_numbers = dict(
+    samples=TABLE_SAMPLES, p=_row["all"]["p"], ci=_row["all"]["ci"], modes=_row["mode_agreement"]
+)
 """,
     "03_statistics": """\
+import os as _os
+
+_dir = _os.environ["SDLCS_PROBE_DIR"]
+for _s in sweep:
+    sj.save_plan(_s["plan"], _os.path.join(_dir, f"03_{_s['delta']:g}.json"))
 _numbers = dict(
     samples=SAMPLES,
     sweep=[
@@ -169,15 +176,19 @@ def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
     elif stem == "02_paper_reproduction":
         report = sj.verify(lcp, got["samples"], seed=0)
         assert got["p"] == report.probability and got["ci"] == list(report.ci)
+        assert got["modes"] == report.mode_agreement
     elif stem == "03_statistics":
-        # the live sweep re-plans the stored contact="lcp" plans, and crosses the diagonal
+        # the live sweep re-plans the stored contact="lcp" plans (its P is verify's of its own
+        # plans: the random key follows the plan's content), and crosses the diagonal
         # between Delta = 0.1 (kept) and 0.02 (not kept), as the README says (near 0.06)
         sweep = {s["delta"]: s for s in got["sweep"]}
         assert set(sweep) >= {0.5, 0.1, 0.02}
         for delta in (0.5, 0.1, 0.02):
             stored = sj.load_plan(plans / f"cartpole_softwalls_miqpcc_lcp_d{delta:g}.json")
-            assert sweep[delta]["objective"] == pytest.approx(stored.objective, rel=2e-4)
-            assert sweep[delta]["p"] == sj.verify(stored, got["samples"], seed=0).probability
+            live = sj.load_plan(probe_dir / f"03_{delta:g}.json")
+            assert live.objective == pytest.approx(stored.objective, rel=2e-4)
+            np.testing.assert_allclose(np.asarray(live.u), np.asarray(stored.u), atol=1e-4)
+            assert sweep[delta]["p"] == sj.verify(live, got["samples"], seed=0).probability
         assert sweep[0.1]["ci"][1] < 0.1 and sweep[0.02]["ci"][0] > 0.02
         ref = exact_coverage(clopper_pearson_reference, 100, np.array([0.1]))[0]
         assert got["coverage"] == pytest.approx(ref, abs=1e-9)

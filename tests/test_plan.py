@@ -12,7 +12,7 @@ from scipy.stats import norm
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax._compare import LCP_VARIANT_TASK, make_paper_plan, plan_filename
+from sdlcs_jax.paper import LCP_VARIANT_TASK, make_paper_plan, plan_filename
 from sdlcs_jax.plan import (
     coefficients,
     paper_plans,

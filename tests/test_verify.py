@@ -450,13 +450,14 @@ def rollout_draws(plan, samples, seed):
     """The verifier's own draws of its first `samples` samples, in physical units: parameters,
     x0, w (S, N, nx) and v (S, N, nc); the factors checked against the covariances here."""
     from sdlcs_jax import _rollout
+    from sdlcs_jax._verify import sample_key
 
     system, task = plan.system, plan.task
     spec = _rollout.make_spec(system, task, "all")
     for L, cov in ((spec.L0, task.Sigma0), (spec.Lw, system.W), (spec.Lv, system.V)):
         np.testing.assert_allclose(L @ L.T, np.asarray(cov), rtol=1e-12, atol=1e-300)
-    key = jax.random.key(seed)
-    draw = jax.jit(lambda b: _rollout._draw(spec, key, b, BLOCK, 1.0))
+    key = sample_key(plan, seed)  # the verifier's key of this plan's samples
+    draw = jax.jit(lambda b: _rollout._draw(spec, key, b))
     parts = [draw(b) for b in range(-(-samples // BLOCK))]
     theta, e0, w, v = (np.concatenate([np.asarray(p[i]) for p in parts], axis=-1) for i in range(4))
     params = {

@@ -211,6 +211,12 @@ def test_planner_plan_round_trips_every_field(planned, tmp_path, name):
     assert plan.status == "optimal" and plan.task.sigma_y == "parametric"
     assert plan.settings["contact"] == "lcp" and len(plan.settings) > 10
     assert np.asarray(plan.z).any() and not np.asarray(plan.z).all()
+    _assert_round_trip(plan, tmp_path)
+
+
+def _assert_round_trip(plan, tmp_path):
+    """Saved and loaded, the plan is the same in every field, and the reloaded plan's file is
+    byte-identical."""
     path = tmp_path / "p.json"
     save_plan(plan, path)
     back = load_plan(path)
@@ -221,14 +227,7 @@ def test_planner_plan_round_trips_every_field(planned, tmp_path, name):
 
 @pytest.mark.parametrize("make", [_plan, _custom_plan, lambda: _plan("dual_manipulators")])
 def test_round_trip_is_exact(tmp_path, make):
-    plan = make()
-    path = tmp_path / "p.json"
-    save_plan(plan, path)
-    back = load_plan(path)
-    _assert_same(plan, back)
-    # and the file of the reloaded plan is byte-identical
-    save_plan(back, tmp_path / "q.json")
-    assert (tmp_path / "q.json").read_text() == path.read_text()
+    _assert_round_trip(make(), tmp_path)
 
 
 def test_custom_system_reloads_as_exact_affine_model(tmp_path):

@@ -313,6 +313,8 @@ def test_plan_infeasible_exit_1_with_the_diagnosis(capsys, tmp_path):
         "sdlcs plan: InfeasibleError: the MIQPCC is infeasible (pre-check, Lemma 1)"
     )
     assert "possible with lambda_u <= 36.6" in captured.err
+    # each finding once (the summary), not again as a list of every finding
+    assert captured.err.count("contact at step 0, channel wall_1 needs psi") == 1
     assert not out.exists()
 
 

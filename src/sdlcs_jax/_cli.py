@@ -464,9 +464,8 @@ def _cmd_plan(args) -> int:
             verbose=not args.quiet,
         )
     except PlanningError as exc:
+        # the message carries the pre-check's summary (`exc.diagnosis` has every finding)
         print(f"sdlcs plan: {type(exc).__name__}: {exc}", file=sys.stderr)
-        for line in getattr(exc, "diagnosis", ()):
-            print(f"  - {line}", file=sys.stderr)
         return 1
     except ValueError as exc:  # a setting the option types above do not catch
         raise UsageError(str(exc)) from None

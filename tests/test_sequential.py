@@ -24,23 +24,34 @@ from sdlcs_jax._sequential import (
 ALPHA = 0.05
 
 
-def naive_oc(looks, a, b, p):
-    """P(PASS), P(FAIL), E[N] by stepping one sample at a time (reference for `exact_oc`)."""
-    n_max = looks[-1]
-    f = np.zeros(n_max + 2)
+def stopped_densities(looks, a, b, p):
+    """Per look, the sub-density of S on the paths that stop there, by stepping one Bernoulli
+    sample at a time (the reference for `exact_oc`; every path still running stops at the
+    last look)."""
+    f = np.zeros(looks[-1] + 2)
     f[0] = 1.0
-    p_pass = p_fail = mean = 0.0
+    out = {}
     look = dict(zip(looks, zip(a, b, strict=True), strict=True))
-    for n in range(1, n_max + 1):
+    for n in range(1, looks[-1] + 1):
         f[1:] = f[1:] * (1 - p) + f[:-1] * p
         f[0] *= 1 - p
         if n in look:
-            aj, bj = look[n]
             k = np.arange(len(f))
-            sp, sf = f[k <= aj].sum(), f[k >= bj].sum()
-            p_pass, p_fail, mean = p_pass + sp, p_fail + sf, mean + (sp + sf) * n
-            f[(k <= aj) | (k >= bj)] = 0.0
-    return p_pass, p_fail, mean + f.sum() * n_max
+            stop = (k <= look[n][0]) | (k >= look[n][1]) | (n == looks[-1])
+            out[n] = np.where(stop, f, 0.0)
+            f = np.where(stop, 0.0, f)
+    return out
+
+
+def naive_oc(looks, a, b, p):
+    """P(PASS), P(FAIL), E[N] from `stopped_densities`."""
+    p_pass = p_fail = mean = 0.0
+    for (n, dens), aj, bj in zip(stopped_densities(looks, a, b, p).items(), a, b, strict=True):
+        k = np.arange(len(dens))
+        p_pass += dens[k <= aj].sum()
+        p_fail += dens[k >= bj].sum()
+        mean += dens.sum() * n
+    return p_pass, p_fail, mean
 
 
 def quad_log_evidence(k, n, q, a, b, side):
@@ -174,23 +185,6 @@ def test_power_target_within_400_over_delta(delta):
         assert exact_oc(looks, *old, 0.8 * delta).p_pass < 0.9
 
 
-def _stopped(looks, a, b, p):
-    """Per look, the sub-density of S on the paths that stop there (per-sample DP)."""
-    f = np.zeros(looks[-1] + 2)
-    f[0] = 1.0
-    out = {}
-    look = dict(zip(looks, zip(a, b, strict=True), strict=True))
-    for n in range(1, looks[-1] + 1):
-        f[1:] = f[1:] * (1 - p) + f[:-1] * p
-        f[0] *= 1 - p
-        if n in look:
-            k = np.arange(len(f))
-            stop = (k <= look[n][0]) | (k >= look[n][1]) | (n == looks[-1])
-            out[n] = np.where(stop, f, 0.0)
-            f = np.where(stop, 0.0, f)
-    return out
-
-
 @pytest.mark.parametrize("ratio", [0.6, 1.0, 1.4])
 def test_interval_covers_at_the_stopping_time(ratio):
     """Exact coverage of the reported interval at the (random) stopping time: each end misses
@@ -204,7 +198,7 @@ def test_interval_covers_at_the_stopping_time(ratio):
     looks = look_schedule(8000)
     a, b = test.boundaries(looks)
     miss_low = miss_high = width = 0.0
-    for n, dens in _stopped(looks, a, b, p).items():
+    for n, dens in stopped_densities(looks, a, b, p).items():
         for k in np.nonzero(dens > 1e-14)[0]:
             lo, hi = test.interval(int(k), n)
             cp = sj.clopper_pearson(int(k), n, 0.9)

@@ -28,8 +28,6 @@ from ._probability import clopper_pearson, wilson
 from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
 from ._simulate import simulate
 
-# Methods that plan no joint violation probability (`_options.UNPROMISED_METHODS`): their
-# task carries the benchmark's default Delta, which they never used.
 #: The verdict of a report whose plan promises no Delta.
 NO_DELTA = "NO_DELTA"
 

@@ -192,10 +192,17 @@ def _zero_leaves(value, where="plan") -> set[str]:
 
 
 # The fields the planner's plans leave at zero, and why (every other array field is non-zero).
+# Both are open-loop plans: their feedback gains plan.K are zero.
 ZERO_FIELDS = {
     # the cartpole: no complementarity noise, no input in y, Q = 0 (MODELS.md), no drift
-    "cartpole": {"plan.system.V", "plan.system.nominal.E", "plan.system.nominal.g", "plan.task.Q"},
-    "user": {"plan.system.nominal.E", "plan.system.nominal.g"},
+    "cartpole": {
+        "plan.system.V",
+        "plan.system.nominal.E",
+        "plan.system.nominal.g",
+        "plan.task.Q",
+        "plan.K",
+    },
+    "user": {"plan.system.nominal.E", "plan.system.nominal.g", "plan.K"},
 }
 
 

@@ -18,6 +18,10 @@ from ._errors import PlanFileError as PlanFileError  # noqa: E402
 from ._errors import PlanningError as PlanningError  # noqa: E402
 from ._errors import SDLCSError as SDLCSError  # noqa: E402
 from ._errors import SolverMissingError as SolverMissingError  # noqa: E402
+from ._feedback import closed_loop_covariance as closed_loop_covariance  # noqa: E402
+from ._feedback import lqr_gains as lqr_gains  # noqa: E402
+from ._feedback import simulate_policy as simulate_policy  # noqa: E402
+from ._feedback import with_gains as with_gains  # noqa: E402
 from ._lcs import LCS as LCS  # noqa: E402
 from ._lcs import SDLCS as SDLCS  # noqa: E402
 from ._lcs import AffineModel as AffineModel  # noqa: E402

@@ -35,6 +35,9 @@ class Plan(eqx.Module):
         solve_time: wall seconds spent in the solver.
         solver: solver name.
         settings: planner settings (name -> JSON-compatible value), e.g. big-M mode, beta.
+        K: feedback gains `(N, nu, nx)` (default zeros: the open-loop plan). The plan is then
+            the policy $u_k = \mathrm{clip}(\bar u_k + K_k(x_k - \bar x_k), u_{min}, u_{max})$
+            with $\bar u$ = `u` and $\bar x$ = `x` (see docs/feedback.md, `with_gains`).
     """
 
     system: SDLCS
@@ -52,6 +55,7 @@ class Plan(eqx.Module):
     solve_time: float = eqx.field(static=True)
     solver: str = eqx.field(static=True)
     setting_items: tuple[tuple[str, Any], ...] = eqx.field(static=True)
+    K: Float[Array, "N nu nx"]
 
     def __init__(
         self,
@@ -71,6 +75,7 @@ class Plan(eqx.Module):
         solve_time: float,
         solver: str,
         settings: dict[str, Any] | None = None,
+        K=None,
     ):
         check_choice("Plan.method", method, PLAN_METHODS)
         N, nx, nu, nc = task.horizon, system.nx, system.nu, system.nc
@@ -81,6 +86,10 @@ class Plan(eqx.Module):
             "z": (np.asarray(z, dtype=bool), (N, nc)),
             "Sigma_x": (np.asarray(Sigma_x, dtype=np.float64), (N + 1, nx, nx)),
             "psi": (np.asarray(psi, dtype=np.float64), (N, nc)),
+            "K": (
+                np.zeros((N, nu, nx)) if K is None else np.asarray(K, dtype=np.float64),
+                (N, nu, nx),
+            ),
         }
         for name, (value, shape) in arrays.items():
             if value.shape != shape:
@@ -104,6 +113,7 @@ class Plan(eqx.Module):
         self.u, self.x, self.lam, self.z, self.Sigma_x, self.psi = (
             jnp.asarray(arrays[k][0]) for k in ("u", "x", "lam", "z", "Sigma_x", "psi")
         )
+        self.K = jnp.asarray(arrays["K"][0])
         self.objective = float(objective)
         self.status = str(status)
         self.gap = float(gap)
@@ -128,6 +138,11 @@ class Plan(eqx.Module):
     @property
     def optimal(self) -> bool:
         return self.status == "optimal"
+
+    @property
+    def has_feedback(self) -> bool:
+        """Whether the plan is a feedback policy (some gain non-zero); else open-loop."""
+        return bool(np.any(np.asarray(self.K) != 0.0))
 
 
 class _FrozenDict(dict):

@@ -13,6 +13,13 @@ naming the field), checked field by field, and never executed or unpickled. The 
 - ``plan``: method, solver, status, gap, objective, solve_time, settings.
 - ``arrays``: u, x, lam, z, Sigma_x, psi.
 
+Format ``"sdlcs-plan/2"`` is written only for a plan that uses a newer field at a non-default
+value; a plan without them is written as ``"sdlcs-plan/1"``, byte for byte as before. Both are
+read. The /2 fields (each optional in a /2 file, its absence the default):
+
+- ``arrays.K``: feedback gains (N, nu, nx) of the policy
+  ``u_k = clip(u[k] + K[k] (x_k - x[k]), u_min, u_max)``; a /1 file is read with K = 0.
+
 Floats are written with Python's shortest round-trip repr, so a file round-trips exactly.
 """
 
@@ -35,6 +42,7 @@ from ._plan import Plan
 from ._task import MAX_HORIZON, StateConstraint, Task, lambda_u_within
 
 FORMAT = "sdlcs-plan/1"
+FORMAT_2 = "sdlcs-plan/2"  # a plan using a newer field at a non-default value (docstring)
 REPORT_FORMAT = "sdlcs-report/1"
 
 _TOP = ("format", "system", "task", "plan", "arrays")
@@ -150,8 +158,9 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
             "z": np.asarray(plan.z, dtype=bool).tolist(),
             "Sigma_x": _list(plan.Sigma_x),
             "psi": _list(plan.psi),
+            **({"K": _list(plan.K)} if plan.has_feedback else {}),
         },
-    }
+    } | ({"format": FORMAT_2} if plan.has_feedback else {})
 
 
 def _jsonable(value):
@@ -422,11 +431,14 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     """Validate a parsed plan file and build the `Plan` (see the module docstring)."""
     r = _Reader(source)
     top = r.obj(data, "", _TOP)
-    if top["format"] != FORMAT:
-        r.fail("format", f"unsupported format {top['format']!r}; this version reads {FORMAT!r}")
+    if top["format"] not in (FORMAT, FORMAT_2):
+        r.fail(
+            "format",
+            f"unsupported format {top['format']!r}; this version reads {FORMAT!r} and {FORMAT_2!r}",
+        )
     system = _read_system(r, top["system"])
     task = _read_task(r, top["task"], system)
-    return _read_plan(r, top["plan"], top["arrays"], system, task)
+    return _read_plan(r, top["plan"], top["arrays"], system, task, version=top["format"])
 
 
 def _read_system(r: _Reader, raw) -> SDLCS:
@@ -557,9 +569,14 @@ def _read_task(r: _Reader, raw, system: SDLCS) -> Task:
         r.fail("task", str(exc))
 
 
-def _read_plan(r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task) -> Plan:
+def _read_plan(
+    r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task, version: str = FORMAT
+) -> Plan:
     p = r.obj(raw_plan, "plan", _PLAN)
-    a = r.obj(raw_arrays, "arrays", _ARRAYS)
+    # /2: the optional arrays present in the file (a /1 file has none: K is an unknown field)
+    optional = ("K",) if version == FORMAT_2 else ()
+    present = tuple(k for k in optional if isinstance(raw_arrays, dict) and k in raw_arrays)
+    a = r.obj(raw_arrays, "arrays", _ARRAYS + present)
     N, nx, nu, nc = task.horizon, system.nx, system.nu, system.nc
     gap = p["gap"]
     settings = p["settings"]
@@ -592,6 +609,7 @@ def _read_plan(r: _Reader, raw_plan, raw_arrays, system: SDLCS, task: Task) -> P
             solve_time=r.number(p["solve_time"], "plan.solve_time", nonneg=True),
             solver=r.string(p["solver"], "plan.solver"),
             settings=settings,
+            K=r.array(a["K"], "arrays.K", (N, nu, nx)) if "K" in a else None,
         )
     except PlanFileError:
         raise

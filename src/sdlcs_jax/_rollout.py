@@ -228,15 +228,27 @@ def _draw(spec: RolloutSpec, key, block):
     return theta, e0, rest[:, :rw], rest[:, rw:]
 
 
-def plan_arrays(task: Task, u, z) -> dict:
-    """The dynamic (traced) inputs of a rollout: u, planned modes z, x0 and bounds b."""
+def plan_arrays(task: Task, u, z, K=None, xbar=None) -> dict:
+    """The dynamic (traced) inputs of a rollout: u, planned modes z, x0 and bounds b.
+
+    With gains `K` (N, nu, nx) and the planned means `xbar` (N+1, nx), the rollout applies
+    the policy `clip(u_k + K_k (x_k - xbar_k), u_min, u_max)` (the keys "K", "xbar", "u_lo",
+    "u_hi"); without them (or with K = 0 passed as None) the open-loop rollout, compiled
+    without the feedback branch.
+    """
     _, b, _, _ = task.constraint_arrays()
-    return {
+    out = {
         "u": jnp.asarray(u, dtype=jnp.float64),
         "z": jnp.asarray(z, dtype=bool),
         "x0": jnp.asarray(task.x0, dtype=jnp.float64),
         "b": jnp.asarray(b, dtype=jnp.float64),
     }
+    if K is not None:
+        out["K"] = jnp.asarray(K, dtype=jnp.float64)
+        out["xbar"] = jnp.asarray(np.asarray(xbar)[: task.horizon], dtype=jnp.float64)
+        out["u_lo"] = jnp.asarray(task.u_min, dtype=jnp.float64)
+        out["u_hi"] = jnp.asarray(task.u_max, dtype=jnp.float64)
+    return out
 
 
 class Counts(NamedTuple):
@@ -255,6 +267,7 @@ class Counts(NamedTuple):
     per_constraint: Array  # (L,) samples violating constraint l at some step
     per_step: Array  # (N+1,) samples violating a counted constraint at step k
     per_constraint_step: Array  # (N+1, L)
+    saturated: Array  # (N, nu) samples whose policy input was clipped (0 for open-loop)
 
     def plus(self, other: Counts) -> Counts:
         return jax.tree.map(lambda a, b: a + b, self, other)
@@ -289,9 +302,26 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         X = jnp.stack(xk)  # (nx, S)
         return (~(G @ X <= bvec)) & k_active[:, None]  # NaN counts as a violation
 
+    feedback = "K" in dyn  # static: the open-loop rollout compiles without this branch
+
+    def policy(ubar, Kk, xbar_k, xk):
+        """The clipped policy input per sample, and which inputs were clipped (nu, S)."""
+        dx = [xk[i] - xbar_k[i] for i in range(spec.nx)]
+        uk, sat = [], []
+        for j in range(spec.nu):
+            raw = ubar[j] + sum(Kk[j, i] * dx[i] for i in range(spec.nx))
+            clipped = jnp.clip(raw, dyn["u_lo"][j], dyn["u_hi"][j])
+            uk.append(clipped)
+            sat.append(clipped != raw)  # a NaN input is not "saturated" (the state shows it)
+        return uk, jnp.stack(sat) if sat else jnp.zeros((0, lanes), dtype=bool)
+
     def step(carry, inp):
         xk, any_l, failed, agree, multi = carry
-        uk, wk, vk, k_active, zk = inp
+        if feedback:
+            ubar, wk, vk, k_active, zk, Kk, xbar_k = inp
+            uk, sat = policy(ubar, Kk, xbar_k, xk)
+        else:
+            uk, wk, vk, k_active, zk = inp
         bad = violated(xk, k_active)  # (L, S)
         Eu = _matvec(spec, mats, "E", [uk[j] for j in range(spec.nu)]) if spec.nu else []
         Dx = _matvec(spec, mats, "D", xk)
@@ -318,6 +348,8 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         # -1 ("cannot tell") never counts; `Report` says None unless the solver counts
         multi = multi + jnp.sum((sol.stats["num_solutions"] > 1) & valid, dtype=jnp.int32)
         out = (jnp.sum(bad & valid[None], axis=1), _event_any(spec, bad) & valid, ~ok & valid)
+        if feedback:
+            out = out + (jnp.sum(sat & valid[None], axis=1, dtype=jnp.int32),)
         if record:
             out = out + (jnp.stack(xk), sol.lam, sol.y)
         return (x_next, any_l | bad, failed | ~ok, agree, multi), out
@@ -331,7 +363,12 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         jnp.ones((spec.nc, lanes), dtype=bool),
         jnp.zeros((), dtype=jnp.int32),
     )
-    (xN, any_l, failed, agree, multi), outs = lax.scan(step, init, (u, w_n, v_n, active[:-1], z))
+    xs = (u, w_n, v_n, active[:-1], z) + ((dyn["K"], dyn["xbar"]) if feedback else ())
+    (xN, any_l, failed, agree, multi), outs = lax.scan(step, init, xs)
+    if feedback:  # the saturation counts sit after the first three outputs
+        saturated, outs = outs[3], outs[:3] + outs[4:]
+    else:
+        saturated = jnp.zeros((spec.horizon, spec.nu), dtype=jnp.int32)
     bad_N = violated(xN, active[-1])
     any_l = any_l | bad_N
     # (N+1, L) samples violating constraint l at step k
@@ -350,6 +387,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         per_constraint=jnp.sum(any_l & valid[None], axis=1),
         per_step=jnp.sum(step_any, axis=1),
         per_constraint_step=per_cs,
+        saturated=saturated,
     )
     if not record:
         return counts

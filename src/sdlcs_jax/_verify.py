@@ -6,6 +6,10 @@ the sampled matrices and state and steps the dynamics with the plan's $u_k$. A s
 *violates* when a counted state constraint fails at a step where it applies (`events="all"`:
 every state and terminal constraint; `events="terminal"`: the terminal set alone, as the paper
 judges its baselines) or when any of its LCPs fails (a failure is a violation, and reported).
+
+A plan with feedback gains (`Plan.K`, see docs/feedback.md) is run as its policy: the input of
+a sample is $\mathrm{clip}(\bar u_k + K_k(x_k - \bar x_k), u_{min}, u_{max})$, and the report
+gives the rate at which the clip acted, per step and input (`Report.saturation`).
 """
 
 from __future__ import annotations
@@ -96,6 +100,9 @@ class Report:
     rollouts_per_s: float
     trajectories: np.ndarray | None = None  # (keep, N+1, nx)
     bands: dict[float, tuple[np.ndarray, np.ndarray]] | None = None
+    # (N, nu) fraction of samples whose policy input was clipped at the bounds; None for an
+    # open-loop plan (its inputs lie within the bounds: nothing to clip)
+    saturation: np.ndarray | None = None
 
     @property
     def verdict(self) -> str:
@@ -140,6 +147,8 @@ class Report:
             "wall_s": self.wall_s,
             "compile_s": self.compile_s,
             "rollouts_per_s": self.rollouts_per_s,
+            # a feedback plan only: an open-loop plan's summary is as it always was
+            **({} if self.saturation is None else {"saturation": self.saturation.tolist()}),
         }
 
 
@@ -207,6 +216,9 @@ def sample_key(plan: Plan, seed: int):
         np.float64(t.epsilon),
         plan.u,
         plan.z,
+        # a feedback policy's gains and reference (absent for an open-loop plan, whose key is
+        # as it always was)
+        *((plan.K, plan.x) if plan.has_feedback else ()),
     )
     return jax.random.fold_in(jax.random.key(int(seed)), int(digest[:8], 16))
 
@@ -224,6 +236,7 @@ def _structure_key(plan: Plan, events: str, solver, count: bool) -> tuple:
         events,
         repr(solver),
         count,
+        plan.has_feedback,  # the policy's rollout is another compilation
     )
 
 
@@ -292,7 +305,7 @@ class _Runner:
     def __init__(self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1):
         self.entry = _compiled(plan, events, solver, count, _blocks_per_device(chunk_size))
         self.spec = self.entry.spec
-        self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
+        self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z, *_policy(plan))
         self.key = sample_key(plan, seed)
         self.stops = tuple(int(n) for n in stops)
         self.lookahead = lookahead
@@ -336,6 +349,11 @@ class _Runner:
     @property
     def done(self) -> int:
         return int(self.counts.valid) if self.counts is not None else 0
+
+
+def _policy(plan: Plan) -> tuple:
+    """`(K, xbar)` of a feedback plan for `plan_arrays`; `()` for an open-loop plan."""
+    return (plan.K, plan.x) if plan.has_feedback else ()
 
 
 def verify(
@@ -443,13 +461,19 @@ def verify(
         rollouts_per_s=float(rate),
         trajectories=trajectories,
         bands=bands,
+        saturation=np.asarray(c.saturated) / n if plan.has_feedback else None,
     )
 
 
 def _replay(plan: Plan, events: np.ndarray) -> tuple[bool, np.ndarray]:
     """The noise-free replay at the nominal parameters (reference simulator, exact LCP):
     whether it violates a counted constraint (or an LCP fails), and its states (N+1, nx)."""
-    traj = simulate(plan.system, plan.task.x0, plan.u, epsilon=plan.task.epsilon)
+    if plan.has_feedback:
+        from ._feedback import simulate_policy
+
+        traj = simulate_policy(plan)
+    else:
+        traj = simulate(plan.system, plan.task.x0, plan.u, epsilon=plan.task.epsilon)
     G, b, _, active = plan.task.constraint_arrays()
     bad = ~(traj.x @ G.T <= b).T & active  # (L, N+1); NaN counts as a violation
     return bool(np.any(bad[events]) or not traj.ok), traj.x

@@ -1,0 +1,256 @@
+"""Feedback policies: gains in the plan and its file, the policy in the verifier (saturation
+counted), the closed-loop covariance and the TV-LQR gains, against exact Gaussian answers."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy import stats
+
+import sdlcs_jax as sj
+from sdlcs_jax._covariance import propagate_covariance_along_modes
+from sdlcs_jax._errors import PlanFileError
+from sdlcs_jax._feedback import closed_loop_covariance, lqr_gains, mode_dynamics, with_gains
+from sdlcs_jax._plan import plan_from_inputs
+from sdlcs_jax._verify import trajectories, verify
+
+STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
+DT, N = 0.1, 6
+
+
+def linear_model(p):
+    """Contact-free (q = 10 > 0: lambda = 0 always), no uncertain parameter: a linear
+    Gaussian system, whose closed loop the propagation gives exactly."""
+    return sj.lcs(
+        A=[[1.0, DT], [0.0, 0.95]],
+        B=[[0.0], [DT]],
+        C=[[0.0], [0.0]],
+        D=[[0.0, 0.0]],
+        E=[[0.0]],
+        F=[[1.0]],
+        h=[10.0],
+    )
+
+
+SYSTEM = sj.SDLCS(linear_model, {}, {}, W=np.diag([1e-4, 4e-4]), name="linear_feedback")
+U = np.array([[0.5], [0.5], [0.0], [-0.5], [0.2], [0.0]])
+
+
+SIGMA0 = np.diag([1e-2, 2e-3])
+
+
+def task_with(constraints=(), *, u_min=None, u_max=None):
+    return sj.Task(
+        horizon=N,
+        dt=DT,
+        x0=[0.2, 0.0],
+        Sigma0=SIGMA0,
+        Q=np.zeros((2, 2)),
+        R=[[1.0]],
+        u_min=u_min,
+        u_max=u_max,
+        constraints=list(constraints),
+        epsilon=0.01,
+        big_m=100.0,
+        lambda_u=[1.0],
+        delta=0.2,
+    )
+
+
+def gains():
+    """Strong TV-LQR gains of the linear system (no contact: z all False)."""
+    task = task_with()
+    return lqr_gains(SYSTEM, task, z=np.zeros((N, 1), bool), Q=np.diag([50.0, 1.0]), R=[[0.1]])
+
+
+def test_closed_loop_covariance_equals_sampled():
+    """The propagated closed-loop covariance against 20k sampled policy rollouts.
+
+    Bound: each sample variance within 5 of its standard errors sqrt(2/S) var (Gaussian), each
+    covariance entry within 5 sqrt((s_ii s_jj + s_ij^2)/S); the mean is the plan's x-bar.
+    Catches: the propagation with A instead of A + B K, a sign error in K (x - x-bar) in the
+    rollout, the rollout ignoring the gains.
+    """
+    K = gains()
+    plan = with_gains(plan_from_inputs(SYSTEM, task_with(), U), K)
+    S = 20_000
+    X = trajectories(plan, S, seed=1)["x"]  # (S, N+1, nx)
+    Sx = closed_loop_covariance(SYSTEM, plan.task, plan.z, K).Sigma_x
+    open_loop = propagate_covariance_along_modes(SYSTEM, plan.task, plan.z)
+    # the gains matter: the closed loop is much narrower than the open loop at the end
+    assert Sx[N, 0, 0] < 0.3 * open_loop[N, 0, 0]
+    for k in range(N + 1):
+        emp = np.cov(X[:, k].T)
+        d = np.diag(Sx[k])
+        se = np.sqrt((np.outer(d, d) + Sx[k] ** 2) / S)
+        assert np.all(np.abs(emp - Sx[k]) <= 5 * se), (k, emp, Sx[k])
+        se_mean = np.sqrt(d / S)
+        assert np.all(np.abs(X[:, k].mean(0) - np.asarray(plan.x)[k]) <= 5 * se_mean)
+
+
+def test_verified_probability_equals_gaussian_answer():
+    """x1_N <= b with b at the closed-loop 90 % quantile: P = 0.1 exactly (Gaussian, no
+    saturation, no contact); the verified estimate within 4 standard errors of 0.1.
+    Catches: the policy's input not applied (open-loop spread: P ~ 0.3), and the gains of
+    the wrong step (K_{k+1} at step k)."""
+    K = gains()
+    base = plan_from_inputs(SYSTEM, task_with(), U)
+    Sx = closed_loop_covariance(SYSTEM, base.task, base.z, K).Sigma_x
+    b = float(np.asarray(base.x)[N, 0] + np.sqrt(Sx[N, 0, 0]) * stats.norm.isf(0.1))
+    task = task_with([sj.upper(0, b, 2, 0.1, "terminal", "x1_N")])
+    plan = with_gains(plan_from_inputs(SYSTEM, task, U), K)
+    rep = verify(plan, 100_000, seed=2)
+    assert abs(rep.probability - 0.1) < 4 * np.sqrt(0.09 / rep.samples)
+    assert rep.ci[0] <= 0.1 <= rep.ci[1]
+    np.testing.assert_array_equal(rep.saturation, np.zeros((N, 1)))  # unbounded inputs
+    open_loop = verify(plan_from_inputs(SYSTEM, task, U), 20_000, seed=2)
+    assert open_loop.probability > 0.2
+
+
+def test_saturation_is_applied_and_counted():
+    """A gain at step 0 alone, inputs bounded to [-1, 1]: u_0 = clip(0.5 + k (x0_1 - 0.2)),
+    so x_1 = A x_0 + B clip(.) per sample (exactly) and the saturation rate at step 0 is the
+    Gaussian P(|0.5 + k d| > 1), 0 at every later step.
+    Catches: no clip, the clip at the wrong bound, saturation counted at the wrong step or
+    not restricted to the clipped samples."""
+    task = task_with(u_min=[-1.0], u_max=[1.0])
+    K = np.zeros((N, 1, 2))
+    K[0, 0, 0] = 8.0
+    plan = with_gains(plan_from_inputs(SYSTEM, task, U), K)
+    X = trajectories(plan, 5_000, seed=3)["x"]
+    u0 = np.clip(0.5 + 8.0 * (X[:, 0, 0] - 0.2), -1.0, 1.0)
+    A = np.array([[1.0, DT], [0.0, 0.95]])
+    B = np.array([0.0, DT])
+    w_free = X[:, 1] - (X[:, 0] @ A.T + np.outer(u0, B))  # what is left is the noise w_0
+    assert np.abs(w_free.mean(0)).max() < 5 * np.sqrt(4e-4 / 5_000)
+    np.testing.assert_allclose(np.std(w_free, axis=0), [1e-2, 2e-2], rtol=0.05)
+    rep = verify(plan, 50_000, seed=3)
+    sd = np.sqrt(1e-2) * 8.0
+    p = stats.norm.sf(0.5 / sd) + stats.norm.cdf(-1.5 / sd)
+    assert abs(rep.saturation[0, 0] - p) < 4 * np.sqrt(p * (1 - p) / rep.samples)
+    np.testing.assert_array_equal(rep.saturation[1:], 0.0)
+    assert json.loads(json.dumps(rep.to_dict()))["saturation"][0][0] == rep.saturation[0, 0]
+
+
+def test_zero_gains_reproduce_open_loop_bit_for_bit(tmp_path):
+    """K = 0 is the open-loop plan: the same file bytes (sdlcs-plan/1), the same counts,
+    the same report summary without a saturation entry.
+    Catches: the gains always in the sample key, a /2 file for zero gains."""
+    plan = sj.load_plan(STORED / "sliding_box_miqpcc_d0.1.json")
+    zero = with_gains(plan, np.zeros((plan.task.horizon, plan.system.nu, plan.system.nx)))
+    assert not zero.has_feedback and not plan.has_feedback
+    sj.save_plan(zero, tmp_path / "zero.json")
+    assert (tmp_path / "zero.json").read_bytes() == (
+        STORED / "sliding_box_miqpcc_d0.1.json"
+    ).read_bytes()
+    a, b = verify(plan, 5_000, seed=4), verify(zero, 5_000, seed=4)
+    timing = ("wall_s", "compile_s", "rollouts_per_s")
+    da, db = a.to_dict(), b.to_dict()
+    for d in (da, db):
+        for t in timing:
+            d.pop(t)
+    assert da == db and "saturation" not in da and a.saturation is None
+
+
+def test_gains_in_the_plan_file(tmp_path):
+    """Non-zero gains: written as sdlcs-plan/2 with arrays.K, read back exactly, re-saved
+    byte-identically; strict validation names the field."""
+    K = gains()
+    plan = with_gains(plan_from_inputs(SYSTEM, task_with(), U), K)
+    f = tmp_path / "fb.json"
+    sj.save_plan(plan, f)
+    data = json.loads(f.read_text())
+    assert data["format"] == "sdlcs-plan/2" and list(data)[0] == "format"
+    back = sj.load_plan(f)
+    np.testing.assert_array_equal(np.asarray(back.K), K)
+    sj.save_plan(back, tmp_path / "again.json")
+    assert (tmp_path / "again.json").read_bytes() == f.read_bytes()
+
+    def fails(mutate, match):
+        d = json.loads(f.read_text())
+        mutate(d)
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps(d).replace('"NAN"', "NaN"))
+        with pytest.raises(PlanFileError, match=match):
+            sj.load_plan(bad)
+
+    fails(lambda d: d["arrays"].update(K=d["arrays"]["K"][:-1]), r"arrays\.K: expected shape")
+    fails(
+        lambda d: d["arrays"]["K"][2][0].__setitem__(1, "NAN"),
+        r"arrays\.K\[2\]\[0\]\[1\]: expected a finite",
+    )
+    fails(
+        lambda d: d["arrays"]["K"][0][0].__setitem__(0, "x"),
+        r"arrays\.K\[0\]\[0\]\[0\]: expected a number",
+    )
+    fails(lambda d: d.update(format="sdlcs-plan/1"), r"arrays: unknown field\(s\) K")
+    fails(lambda d: d.update(format="sdlcs-plan/3"), r"format: unsupported format")
+    # a /2 file without K is an open-loop plan
+    d = json.loads(f.read_text())
+    del d["arrays"]["K"]
+    (tmp_path / "nok.json").write_text(json.dumps(d))
+    assert not sj.load_plan(tmp_path / "nok.json").has_feedback
+    with pytest.raises(ValueError, match=r"Plan\.K: expected shape"):
+        with_gains(plan, np.zeros((N, 2, 1)))
+    with pytest.raises(ValueError, match=r"Plan\.K: entries must be finite"):
+        with_gains(plan, np.full((N, 1, 2), np.inf))
+
+
+def test_version_1_files_read_as_open_loop():
+    plan = sj.load_plan(STORED / "cartpole_softwalls_miqpcc_lcp_d0.02.json")
+    assert not plan.has_feedback
+    np.testing.assert_array_equal(np.asarray(plan.K), np.zeros((20, 1, 4)))
+
+
+def test_zero_gain_closed_loop_is_the_modes_propagation():
+    """With K = 0 the closed-loop covariance is `propagate_covariance_along_modes` on a plan
+    with contact (its contact response term), to rounding.
+    Catches: the contact response (C F_aa^-1 D) or its noise term left out."""
+    plan = sj.load_plan(STORED / "cartpole_softwalls_miqpcc_lcp_d0.02.json")
+    assert np.asarray(plan.z).any()
+    K0 = np.zeros((20, 1, 4))
+    got = closed_loop_covariance(plan.system, plan.task, plan.z, K0)
+    want = propagate_covariance_along_modes(plan.system, plan.task, plan.z)
+    np.testing.assert_allclose(got.Sigma_x, want, rtol=1e-12, atol=1e-18)
+    np.testing.assert_array_equal(got.Sigma_u, 0.0)
+
+
+def test_lqr_gains_tend_to_the_riccati_solution():
+    """On a long horizon of a time-invariant system the first gain is the infinite-horizon
+    LQR gain from scipy's DARE (an independent solver).
+    Catches: a transposed B' P A, P updated with the open-loop A, a wrong sign of K."""
+    task = sj.Task(
+        horizon=150,
+        dt=DT,
+        x0=[0.0, 0.0],
+        Q=np.zeros((2, 2)),
+        R=[[1.0]],
+        constraints=[],
+        epsilon=0.01,
+        big_m=100.0,
+        lambda_u=[1.0],
+        delta=0.2,
+    )
+    Q, R = np.diag([3.0, 0.5]), np.array([[0.2]])
+    K = lqr_gains(SYSTEM, task, z=np.zeros((150, 1), bool), Q=Q, R=R)
+    A = np.array([[1.0, DT], [0.0, 0.95]])
+    B = np.array([[0.0], [DT]])
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K_inf = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    np.testing.assert_allclose(K[0], K_inf, rtol=1e-8)
+    with pytest.raises(ValueError, match="R: expected a positive definite"):
+        lqr_gains(SYSTEM, task, z=np.zeros((150, 1), bool), R=[[0.0]])
+
+
+def test_uncontrollable_modes_are_reported():
+    """The dual manipulators out of contact: the arms cannot move the box (box position and
+    velocity: 2 uncontrollable dimensions at every step); the gains stay finite."""
+    plan = sj.load_plan(STORED / "dual_manipulators_miqpcc_lcp_d0.2.json")
+    free = np.zeros_like(np.asarray(plan.z))
+    dyn = mode_dynamics(plan.system, plan.task, free)
+    assert dyn.uncontrollable == [(k, 2) for k in range(20)]
+    K = lqr_gains(plan.system, plan.task, z=free)
+    assert np.all(np.isfinite(K))
+    np.testing.assert_allclose(K[:, :, :2], 0.0, atol=1e-12)  # nothing to do with the box

@@ -6,6 +6,8 @@ Writes benchmarks/results/rollout_throughput.json. Usage:
     python benchmarks/rollout_throughput.py [--quick] [--out PATH]
 
 `--quick` uses smaller sample counts (for a smoke test; not for the README's numbers).
+`--feedback-only` runs only the feedback case (each benchmark's plan with TV-LQR gains
+against the same plan open-loop, alternated in one process; the target is a ratio >= 0.8).
 """
 
 from __future__ import annotations
@@ -125,6 +127,29 @@ def profile(plan, blocks: int = 200) -> dict:
     return out
 
 
+def feedback_ratio(plan, samples: int, repeats: int = 3) -> dict:
+    """Rollouts/s of `plan` open-loop and as a policy with TV-LQR gains (unit weights), in
+    alternation (open, feedback, open, ...) after one warm-up call each; medians and ratio."""
+    policy = sj.with_gains(plan, sj.lqr_gains(plan.system, plan.task, plan))
+    for p in (plan, policy):  # compile both first
+        verify(p, 1024, 0, progress=False)
+    rates: dict[str, list[float]] = {"open_loop": [], "feedback": []}
+    for r in range(repeats):
+        for label, p in (("open_loop", plan), ("feedback", policy)):
+            rates[label].append(verify(p, samples, r, progress=False).rollouts_per_s)
+    med = {k: float(np.median(v)) for k, v in rates.items()}
+    return {
+        "samples": samples,
+        "repeats": repeats,
+        "open_loop_rollouts_per_s": rates["open_loop"],
+        "feedback_rollouts_per_s": rates["feedback"],
+        "median_open_loop": med["open_loop"],
+        "median_feedback": med["feedback"],
+        "ratio": med["feedback"] / med["open_loop"],
+        "target_ratio": 0.8,
+    }
+
+
 def _timed(f, *args) -> float:
     t = time.perf_counter()
     f(*args).block_until_ready()
@@ -135,6 +160,7 @@ def main() -> None:
     sj.use_host_devices()  # one XLA device per core, as the CLI does
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--feedback-only", action="store_true")
     default_out = ROOT / "benchmarks" / "results" / "rollout_throughput.json"
     ap.add_argument("--out", default=str(default_out))
     args = ap.parse_args()
@@ -151,6 +177,18 @@ def main() -> None:
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "benchmarks": {},
     }
+    fb_samples = 2**16 if args.quick else 2**19
+    if args.feedback_only:
+        results["feedback"] = {}
+        for name in systems.names():
+            plan, source = benchmark_plan(name)
+            rec = feedback_ratio(plan, fb_samples) | {"plan": source}
+            results["feedback"][name] = rec
+            print(f"{name:22s} feedback / open-loop = {rec['ratio']:.2f}")
+        out = Path(args.out).with_name("rollout_throughput_feedback.json")
+        out.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"wrote {out}")
+        return
     for name in systems.names():
         plan, source = benchmark_plan(name)
         entry = {"plan": source, "jax": [timed_verify(plan, n) for n in sizes]}
@@ -160,6 +198,7 @@ def main() -> None:
         best = max(r["rollouts_per_s"] for r in entry["jax"])
         entry["speedup_vs_numpy"] = best / base["rollouts_per_s"]
         entry["profile_one_device"] = profile(plan, 20 if args.quick else 200)
+        entry["feedback"] = feedback_ratio(plan, fb_samples)
         # the "1e6 samples in < 5 s including compilation" target: a fresh process would
         # compile; here the compile time of the first call is reported separately.
         results["benchmarks"][name] = entry

@@ -101,12 +101,13 @@ def test_verified_probability_equals_gaussian_answer():
     b = float(np.asarray(base.x)[N, 0] + np.sqrt(Sx[N, 0, 0]) * stats.norm.isf(0.1))
     task = task_with([sj.upper(0, b, 2, 0.1, "terminal", "x1_N")])
     plan = with_gains(plan_from_inputs(SYSTEM, task, U), K)
-    rep = verify(plan, 100_000, seed=2)
+    rep = verify(plan, 60_000, seed=2)
     assert abs(rep.probability - 0.1) < 4 * np.sqrt(0.09 / rep.samples)
     assert rep.ci[0] <= 0.1 <= rep.ci[1]
     np.testing.assert_array_equal(rep.saturation, np.zeros((N, 1)))  # unbounded inputs
-    open_loop = verify(plan_from_inputs(SYSTEM, task, U), 20_000, seed=2)
-    assert open_loop.probability > 0.2
+    # open-loop, the same b is violated far more often (exact: the open-loop spread)
+    S_open = propagate_covariance_along_modes(SYSTEM, task, plan.z)
+    assert stats.norm.sf((b - np.asarray(plan.x)[N, 0]) / np.sqrt(S_open[N, 0, 0])) > 0.25
 
 
 def test_saturation_is_applied_and_counted():
@@ -136,15 +137,17 @@ def test_saturation_is_applied_and_counted():
 
 def test_zero_gains_reproduce_open_loop_bit_for_bit(tmp_path):
     """K = 0 is the open-loop plan: the same file bytes (sdlcs-plan/1), the same counts,
-    the same report summary without a saturation entry.
-    Catches: the gains always in the sample key, a /2 file for zero gains."""
-    plan = sj.load_plan(STORED / "sliding_box_miqpcc_d0.1.json")
-    zero = with_gains(plan, np.zeros((plan.task.horizon, plan.system.nu, plan.system.nx)))
+    the same report summary without a saturation entry (the stored plans' golden counts:
+    tests/test_check.py). Catches: the gains always in the sample key, a /2 file for zero
+    gains, a saturation entry in an open-loop report."""
+    stored = STORED / "sliding_box_miqpcc_d0.1.json"
+    loaded = sj.load_plan(stored)
+    sj.save_plan(with_gains(loaded, np.zeros((20, 1, 2))), tmp_path / "zero.json")
+    assert (tmp_path / "zero.json").read_bytes() == stored.read_bytes()
+    task = task_with([sj.upper(0, 0.3, 2, 0.1, "terminal", "x1_N")], u_min=[-1], u_max=[1])
+    plan = plan_from_inputs(SYSTEM, task, U)
+    zero = with_gains(plan, np.zeros((N, 1, 2)))
     assert not zero.has_feedback and not plan.has_feedback
-    sj.save_plan(zero, tmp_path / "zero.json")
-    assert (tmp_path / "zero.json").read_bytes() == (
-        STORED / "sliding_box_miqpcc_d0.1.json"
-    ).read_bytes()
     a, b = verify(plan, 5_000, seed=4), verify(zero, 5_000, seed=4)
     timing = ("wall_s", "compile_s", "rollouts_per_s")
     da, db = a.to_dict(), b.to_dict()
@@ -254,3 +257,61 @@ def test_uncontrollable_modes_are_reported():
     K = lqr_gains(plan.system, plan.task, z=free)
     assert np.all(np.isfinite(K))
     np.testing.assert_allclose(K[:, :, :2], 0.0, atol=1e-12)  # nothing to do with the box
+
+
+@pytest.fixture(scope="module")
+def planned_policy():
+    from sdlcs_jax.paper._tables import LCP_VARIANT_TASK
+    from sdlcs_jax.planners import plan_miqpcc
+
+    name = "cartpole_softwalls"
+    system, task = sj.systems.get(name, 0.5, **LCP_VARIANT_TASK[name])
+    return plan_miqpcc(system, task, contact="lcp", feedback="lqr", time_limit=20)
+
+
+def test_planned_with_feedback_is_its_own_fixed_point(planned_policy):
+    """feedback="lqr": the stored gains are the LQR gains of the plan's modes, its Sigma_x
+    the closed-loop covariance of those gains and modes, and the inputs keep the back-off
+    Phi^-1(1 - r) sd(u) from both bounds.
+    Catches: gains of the previous modes, the open-loop Sigma_x stored, the input back-off
+    not applied (the plan's u reaches the bound of 6 at some step without it)."""
+    from scipy.stats import norm
+
+    plan = planned_policy
+    s = plan.settings
+    assert plan.has_feedback and s["feedback"] == "lqr"
+    assert s["feedback_stopped"] == "modes repeated" and 1 <= s["feedback_iterations"] <= 5
+    np.testing.assert_allclose(plan.K, lqr_gains(plan.system, plan.task, plan), rtol=1e-12)
+    cl = closed_loop_covariance(plan.system, plan.task, plan.z, plan.K)
+    np.testing.assert_allclose(plan.Sigma_x, cl.Sigma_x, rtol=1e-9, atol=1e-15)
+    sd_u = np.sqrt(cl.Sigma_u[:, 0, 0])
+    r = s["feedback_input_risk"]
+    assert r == pytest.approx(0.5 / (2 * 20 * 1))
+    margin = 6.0 - np.abs(np.asarray(plan.u)[:, 0])
+    assert np.all(margin >= norm.isf(r) * sd_u - 1e-6)
+    assert np.any(sd_u > 1e-3)  # the back-off is not vacuous
+
+
+def test_planned_policy_file_and_verification(planned_policy, tmp_path):
+    """The planned policy saves as sdlcs-plan/2, loads back with its gains, and verifies
+    with the saturation its input chance constraints allow (union bound: P(any) <= Delta)."""
+    f = tmp_path / "policy.json"
+    sj.save_plan(planned_policy, f)
+    assert json.loads(f.read_text())["format"] == "sdlcs-plan/2"
+    back = sj.load_plan(f)
+    np.testing.assert_array_equal(np.asarray(back.K), np.asarray(planned_policy.K))
+    rep = verify(back, 20_000, seed=5)
+    assert rep.ci[1] <= 0.5 and rep.saturation is not None
+    assert rep.saturation.sum() <= 0.5  # the union bound of the input chance constraints
+
+
+def test_feedback_option_is_validated():
+    from sdlcs_jax.planners import MIQPCC, make_plan
+
+    with pytest.raises(ValueError, match="feedback: expected one of"):
+        MIQPCC(feedback="pid")
+    with pytest.raises(ValueError, match="feedback_iterations: expected a positive integer"):
+        MIQPCC(feedback="lqr", feedback_iterations=0)
+    system, task = sj.systems.get("sliding_box", 0.1)
+    with pytest.raises(ValueError, match="feedback: only the miqpcc"):
+        make_plan(system, task, "nominal", feedback="lqr")

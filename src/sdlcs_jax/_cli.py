@@ -59,6 +59,7 @@ from ._options import (  # noqa: E402
     CONTACT_FORMS,
     EVENTS,
     FAMILYWISE,
+    FEEDBACK_MODES,
     METHODS,
     SIGMA_X_MODES,
     SIGMA_Y_MODES,
@@ -166,6 +167,14 @@ def _parser() -> argparse.ArgumentParser:
         default="paper",
         help="state covariance: the paper's (lambda deterministic), or along the plan's own "
         "contact modes, re-planned to a fixed point (miqpcc)",
+    )
+    pl.add_argument(
+        "--feedback",
+        choices=FEEDBACK_MODES,
+        default="none",
+        help="none: the paper's open-loop inputs; lqr: a policy, inputs planned with TV-LQR "
+        "gains along the plan's modes (closed-loop covariance, input chance constraints; "
+        "miqpcc; docs/feedback.md)",
     )
     pl.add_argument("--u-bound", type=_positive, default=None, help="override the input bound")
     pl.add_argument(
@@ -461,6 +470,7 @@ def _cmd_plan(args) -> int:
             delta_z=args.delta_z,
             contact=args.contact,
             sigma_x=args.sigma_x,
+            feedback=args.feedback,
             verbose=not args.quiet,
         )
     except PlanningError as exc:

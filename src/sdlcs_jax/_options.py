@@ -32,6 +32,11 @@ CONTACT_FORMS: tuple[Contact, ...] = get_args(Contact)
 SigmaX = Literal["paper", "modes"]
 SIGMA_X_MODES: tuple[SigmaX, ...] = get_args(SigmaX)
 
+#: The MIQPCC's policy: "none" (the paper's open-loop inputs) or "lqr" (TV-LQR feedback along
+#: the plan's modes, the closed-loop covariance and input chance constraints; docs/feedback.md).
+Feedback = Literal["none", "lqr"]
+FEEDBACK_MODES: tuple[Feedback, ...] = get_args(Feedback)
+
 #: The reading of Sigma_y (a task setting): see `sdlcs_jax.planners.sigma_y`.
 SigmaY = Literal["paper", "parametric", "full"]
 SIGMA_Y_MODES: tuple[SigmaY, ...] = get_args(SigmaY)

@@ -15,7 +15,16 @@ import equinox as eqx
 import numpy as np
 
 from .._lcs import SDLCS
-from .._options import CONTACT_FORMS, SIGMA_X_MODES, Contact, Method, SigmaX, check_choice
+from .._options import (
+    CONTACT_FORMS,
+    FEEDBACK_MODES,
+    SIGMA_X_MODES,
+    Contact,
+    Feedback,
+    Method,
+    SigmaX,
+    check_choice,
+)
 from .._plan import Plan
 from .._task import Task
 from ._interface import AbstractPlanner
@@ -112,6 +121,14 @@ class MIQPCC(AbstractPlanner):
             their count, and `settings["sigma_x_paper_steps"]` the steps whose contact set
             has a singular F (sticking friction), where the paper's propagation is kept.
         sigma_x_iterations: the most re-plans; `PlanningError` if the modes have not settled.
+        feedback: "none" (default, the paper's open-loop inputs) or "lqr": a policy, the inputs
+            planned together with TV-LQR gains along the plan's modes (`solve_with_feedback`,
+            docs/feedback.md): the closed-loop covariance in the state chance constraints, the
+            input bounds as chance constraints, re-planned until the modes repeat (at most
+            `feedback_iterations` re-plans). The plan stores the gains (`Plan.K`). It takes
+            the place of `sigma_x` (the closed loop is propagated along the modes).
+        feedback_Q, feedback_R: the LQR weights (default identities; see `lqr_gains`).
+        feedback_input_risk: each input bound's risk (default Delta / (2 N nu)).
 
     `plan` returns a `Plan` with method "miqpcc"; `plan.settings` records every setting, the
     number of tightening LPs, the forced modes, each solver stage and the planner's wall time.
@@ -125,6 +142,11 @@ class MIQPCC(AbstractPlanner):
     settings: MIQPSettings
     sigma_x: SigmaX
     sigma_x_iterations: int
+    feedback: Feedback = "none"
+    feedback_iterations: int = 5
+    feedback_Q: Any = None
+    feedback_R: Any = None
+    feedback_input_risk: float | None = None
     method: ClassVar[Method] = "miqpcc"
 
     def __init__(
@@ -133,6 +155,11 @@ class MIQPCC(AbstractPlanner):
         *,
         sigma_x: SigmaX = "paper",
         sigma_x_iterations: int = 5,
+        feedback: Feedback = "none",
+        feedback_iterations: int = 5,
+        feedback_Q=None,
+        feedback_R=None,
+        feedback_input_risk: float | None = None,
         **solve_settings: Any,
     ):
         # checked first: the covariance model is the planner's own choice
@@ -143,13 +170,35 @@ class MIQPCC(AbstractPlanner):
             raise ValueError(
                 f"sigma_x_iterations: expected a positive integer, got {sigma_x_iterations!r}"
             )
+        check_choice("feedback", feedback, FEEDBACK_MODES)
+        if isinstance(feedback_iterations, bool) or not (
+            isinstance(feedback_iterations, int) and feedback_iterations >= 1
+        ):
+            raise ValueError(
+                f"feedback_iterations: expected a positive integer, got {feedback_iterations!r}"
+            )
         self.settings = _solve_settings(settings, solve_settings, "MIQPCC")
         self.sigma_x = sigma_x
         self.sigma_x_iterations = sigma_x_iterations
+        self.feedback = feedback
+        self.feedback_iterations = feedback_iterations
+        self.feedback_Q = feedback_Q
+        self.feedback_R = feedback_R
+        self.feedback_input_risk = feedback_input_risk
 
     def plan(self, system: SDLCS, task: Task) -> Plan:
-        from .miqp import solve_along_modes, solve_miqp
+        from .miqp import solve_along_modes, solve_miqp, solve_with_feedback
 
+        if self.feedback == "lqr":
+            return solve_with_feedback(
+                system,
+                task,
+                self.settings,
+                self.feedback_iterations,
+                Q=self.feedback_Q,
+                R=self.feedback_R,
+                input_risk=self.feedback_input_risk,
+            )
         if self.sigma_x == "paper":
             return solve_miqp(system, task, self.settings, method="miqpcc")
         return solve_along_modes(system, task, self.settings, self.sigma_x_iterations)
@@ -203,13 +252,25 @@ def plan_miqpcc(system: SDLCS, task: Task, **settings: Any) -> Plan:
         task: the task; `task.sigma_y` picks the reading of $\\Sigma_y$.
         settings: the fields of `MIQPSettings` (solver, time_limit, mip_gap, tighten,
             tighten_rounds, warm_start, warm_start_time, contact, polish, verbose) and of
-            `MIQPCC` (sigma_x, sigma_x_iterations); any other keyword is passed to
+            `MIQPCC` (sigma_x, sigma_x_iterations, feedback, feedback_iterations, feedback_Q,
+            feedback_R, feedback_input_risk); any other keyword is passed to
             `cvxpy.Problem.solve` (e.g. `scip_params={...}`).
 
     Returns:
         A `Plan` with method "miqpcc" (see `MIQPCC`, `MIQPSettings`).
     """
-    return MIQPCC(**_split(settings, ("sigma_x", "sigma_x_iterations"))).plan(system, task)
+    return MIQPCC(**_split(settings, _MIQPCC_OWN)).plan(system, task)
+
+
+_MIQPCC_OWN = (
+    "sigma_x",
+    "sigma_x_iterations",
+    "feedback",
+    "feedback_iterations",
+    "feedback_Q",
+    "feedback_R",
+    "feedback_input_risk",
+)
 
 
 def plan_nominal(system: SDLCS, task: Task, **settings: Any) -> Plan:
@@ -243,5 +304,10 @@ def _signature(*params: inspect.Parameter) -> inspect.Signature:
 plan_miqpcc.__signature__ = _signature(  # type: ignore[attr-defined]
     inspect.Parameter("sigma_x", inspect.Parameter.KEYWORD_ONLY, default="paper"),
     inspect.Parameter("sigma_x_iterations", inspect.Parameter.KEYWORD_ONLY, default=5),
+    inspect.Parameter("feedback", inspect.Parameter.KEYWORD_ONLY, default="none"),
+    inspect.Parameter("feedback_iterations", inspect.Parameter.KEYWORD_ONLY, default=5),
+    inspect.Parameter("feedback_Q", inspect.Parameter.KEYWORD_ONLY, default=None),
+    inspect.Parameter("feedback_R", inspect.Parameter.KEYWORD_ONLY, default=None),
+    inspect.Parameter("feedback_input_risk", inspect.Parameter.KEYWORD_ONLY, default=None),
 )
 plan_nominal.__signature__ = _signature()  # type: ignore[attr-defined]

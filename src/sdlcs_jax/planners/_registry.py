@@ -29,6 +29,7 @@ _APPLIES: dict[str, tuple[Method, ...]] = {
     "contact": ("miqpcc", "nominal"),
     "verbose": ("miqpcc", "nominal"),
     "sigma_x": ("miqpcc",),
+    "feedback": ("miqpcc",),
     "beta": ("erm", "ccc"),
     "delta_z": ("ccc",),
 }
@@ -40,7 +41,8 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
     Arguments:
         method: "miqpcc" (the paper's), "nominal", "erm" or "ccc".
         options: solver, time_limit, mip_gap (miqpcc, nominal); contact (miqpcc, nominal:
-            "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); beta (erm, ccc);
+            "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); feedback (miqpcc:
+            "none" or "lqr", docs/feedback.md); beta (erm, ccc);
             delta_z (ccc); verbose (miqpcc, nominal). An option that does not apply to
             `method` is ignored, except a covariance model for the nominal plan.
     """
@@ -50,6 +52,8 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
         raise TypeError(f"planner_for: unknown option(s) {unknown}; expected {sorted(_APPLIES)}")
     if method == "nominal" and options.get("sigma_x", "paper") != "paper":
         raise ValueError("sigma_x: the nominal plan is noise-free; it has no covariance")
+    if method != "miqpcc" and options.get("feedback", "none") != "none":
+        raise ValueError(f"feedback: only the miqpcc plans a feedback policy, not {method!r}")
     return PLANNERS[method](**{k: v for k, v in options.items() if method in _APPLIES[k]})
 
 

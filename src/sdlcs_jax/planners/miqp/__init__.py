@@ -34,6 +34,7 @@ from ._strategy import SolveStats as SolveStats
 from ._strategy import Stage as Stage
 from ._strategy import solve_along_modes as solve_along_modes
 from ._strategy import solve_miqp as solve_miqp
+from ._strategy import solve_with_feedback as solve_with_feedback
 from ._tighten import IntervalBounds as IntervalBounds
 from ._tighten import TightenStats as TightenStats
 from ._tighten import interval_bounds as interval_bounds

@@ -11,7 +11,9 @@ One MIQP (`solve_miqp`):
    record every choice and the `SolveStats`.
 
 `solve_along_modes` is the `sigma_x="modes"` fixed point: re-plan with the covariance along
-the last plan's modes until the modes repeat.
+the last plan's modes until the modes repeat. `solve_with_feedback` is `feedback="lqr"`: the
+same fixed point with TV-LQR gains along the modes, the closed-loop covariance and back-offs
+on the now random inputs.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from ._precheck import Diagnosis, precheck
 from ._solvers import SolveInfo, check_solver, relative_gap, solve
 from ._tighten import tighten
 
-__all__ = ["SolveStats", "Stage", "solve_along_modes", "solve_miqp"]
+__all__ = ["SolveStats", "Stage", "solve_along_modes", "solve_miqp", "solve_with_feedback"]
 
 
 class Stage(eqx.Module):
@@ -179,6 +181,7 @@ def solve_miqp(
     Sigma_x: np.ndarray | None = None,
     plan_system: SDLCS | None = None,
     plan_task: Task | None = None,
+    input_backoff: np.ndarray | None = None,
 ) -> Plan:
     """Plan by one MIQP (steps 1-4 of the module docstring).
 
@@ -188,12 +191,16 @@ def solve_miqp(
         method: the plan's method ("miqpcc", "nominal").
         Sigma_x: the state covariances to use (default: the paper's propagation).
         plan_system, plan_task: what the plan is for (default: `system`, `task`).
+        input_backoff: `(N, nu)` non-negative margins taken off both input bounds (the
+            deterministic equivalents of the input chance constraints of a feedback policy).
     """
     name = check_solver(settings.solver)
     t_start = time.perf_counter()
 
     # 1. constants and the Lemma-1 pre-check: no solver has run yet
     coef = coefficients(system, task, contact=settings.contact, Sigma_x=Sigma_x)
+    if input_backoff is not None:
+        coef = _backed_off(coef, np.asarray(input_backoff, dtype=np.float64))
     diagnosis = precheck(system, task, coef=coef)
     if diagnosis.infeasible:
         raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")
@@ -267,6 +274,20 @@ def solve_miqp(
     )
 
 
+def _backed_off(coef: Coefficients, backoff: np.ndarray) -> Coefficients:
+    """The input bounds moved inwards by `backoff` (N, nu); an empty interval is infeasible."""
+    lo, hi = coef.u_lo + backoff, coef.u_hi - backoff
+    bad = np.argwhere(lo > hi)
+    if bad.size:
+        k, j = bad[0]
+        raise InfeasibleError(
+            f"feedback: the input chance constraints leave no input at step {k}, input {j} "
+            f"(back-off {backoff[k, j]:.4g} on each side of [{coef.u_lo[k, j]:g}, "
+            f"{coef.u_hi[k, j]:g}]); weaken the gains (a larger feedback R)"
+        )
+    return coef.replace(u_lo=lo, u_hi=hi)
+
+
 def _settings_record(
     task: Task,
     s: MIQPSettings,
@@ -335,3 +356,91 @@ def solve_along_modes(system: SDLCS, task: Task, settings: MIQPSettings, iterati
         f"re-plans (modes changed per re-plan: {changed}); raise sigma_x_iterations or use "
         "sigma_x='paper'"
     )
+
+
+def solve_with_feedback(
+    system: SDLCS,
+    task: Task,
+    settings: MIQPSettings,
+    iterations: int,
+    *,
+    Q=None,
+    R=None,
+    input_risk: float | None = None,
+) -> Plan:
+    r"""`feedback="lqr"`: plan the inputs and TV-LQR gains together (docs/feedback.md).
+
+    Starting from the paper's plan, repeat: gains $K$ = `lqr_gains` along the last plan's
+    modes (weights `Q`, `R`); the closed-loop covariance `closed_loop_covariance` replaces
+    $\Sigma_x$ (state chance constraints and $\psi$); each input bound becomes the chance
+    constraint $P(\bar u_{k,j} + (K_k\delta x_k)_j > u_{max,j}) \le r$ (and the same below),
+    whose deterministic equivalent backs the bound off by $\Phi^{-1}(1 - r)\sqrt{\Sigma_{u_k,jj}}$;
+    re-plan. It stops when the modes repeat (then the gains repeat too: they are a function
+    of the modes), or after `iterations` re-plans; `settings["feedback_stopped"]` says which
+    ("modes repeated" or "iteration limit"; at the limit a `UserWarning` too: the stored
+    covariance is that of the previous modes). The gains stored are those of the final modes.
+
+    `input_risk` (r) defaults to $\Delta / (2 N n_u)$: by the union bound, every input stays
+    within its bounds (no saturation) with probability at least $1 - \Delta$ under the
+    linearised model. Saturation is not a violation (the verifier clips and counts it).
+    """
+    import warnings
+
+    from scipy.stats import norm
+
+    from ..._feedback import closed_loop_covariance, lqr_gains
+
+    N, nu = task.horizon, system.nu
+    risk = task.delta / (2 * N * nu) if input_risk is None else float(input_risk)
+    if not 0 < risk < 0.5:
+        raise ValueError(f"feedback_input_risk: expected a probability in (0, 0.5), got {risk!r}")
+    multiplier = float(norm.isf(risk))
+    plans = [solve_miqp(system, task, settings, method="miqpcc")]
+    stopped = "iteration limit"
+    cl = None
+    for _ in range(iterations):
+        K = lqr_gains(system, task, z=plans[-1].z, Q=Q, R=R)
+        cl = closed_loop_covariance(system, task, plans[-1].z, K)
+        sd_u = np.sqrt(np.clip(np.diagonal(cl.Sigma_u, axis1=1, axis2=2), 0.0, None))
+        plans.append(
+            solve_miqp(
+                system,
+                task,
+                settings,
+                method="miqpcc",
+                Sigma_x=cl.Sigma_x,
+                input_backoff=multiplier * sd_u,
+            )
+        )
+        if np.array_equal(plans[-1].z, plans[-2].z):
+            stopped = "modes repeated"
+            break
+    if cl is None:
+        raise ValueError(f"feedback_iterations: expected a positive integer, got {iterations!r}")
+    if stopped == "iteration limit":
+        changed = [
+            int(np.count_nonzero(b.z != a.z)) for a, b in zip(plans, plans[1:], strict=False)
+        ]
+        warnings.warn(
+            f"feedback='lqr': the contact modes did not repeat in {iterations} re-plans "
+            f"(modes changed per re-plan: {changed}); the plan's covariance is that of the "
+            "previous modes; raise feedback_iterations",
+            stacklevel=3,
+        )
+    final = plans[-1]
+    K = lqr_gains(system, task, z=final.z, Q=Q, R=R)
+    times = [float(p.solve_time) for p in plans]
+    record = {
+        **final.settings,
+        "sigma_x": "closed loop",
+        "feedback": "lqr",
+        "feedback_iterations": len(plans) - 1,
+        "feedback_stopped": stopped,
+        "feedback_input_risk": risk,
+        "feedback_Q": None if Q is None else np.asarray(Q, dtype=np.float64).tolist(),
+        "feedback_R": None if R is None else np.asarray(R, dtype=np.float64).tolist(),
+        "feedback_paper_steps": cl.paper_steps,
+        "feedback_uncontrollable_steps": [list(s) for s in cl.uncontrollable],
+        "feedback_solve_times": times,
+    }
+    return final.replace(K=K, solve_time=sum(times), settings=record)

@@ -149,6 +149,13 @@ sj.save_plan(plans["lcp", 0.1], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "0
 _numbers = dict(samples=SAMPLES, violations=reports["lcp", 0.1].violations,
                 replay_dev=reports["lcp", 0.1].replay_max_dev)
 """,
+    "07_feedback_policies": """\
+import os as _os
+
+sj.save_plan(planned, _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "07.json"))
+_numbers = dict(samples=SAMPLES, open=rep_open.violations, after=rep_fb.violations,
+                after_saturation=rep_fb.saturation.tolist(), planned=rep_planned.violations)
+""",
 }
 
 
@@ -197,6 +204,21 @@ def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
         check_plan_by_hand(plan)  # the planned block-wall plan, re-derived constraint by constraint
         assert got["violations"] == sj.verify(plan, got["samples"], seed=0).violations
         assert got["replay_dev"] < 1e-6  # contact="lcp" follows its plan
+    elif stem == "07_feedback_policies":
+        # after the fact: the stored plan with its TV-LQR gains, verified here; planned: the
+        # notebook's policy is its own fixed point (its gains are those of its modes)
+        stored = sj.load_plan(plans / "cartpole_softwalls_miqpcc_lcp_d0.02.json")
+        policy = sj.with_gains(stored, sj.lqr_gains(stored.system, stored.task, stored))
+        after = sj.verify(policy, got["samples"], seed=0)
+        assert got["after"] == after.violations
+        np.testing.assert_array_equal(got["after_saturation"], after.saturation)
+        assert got["open"] == sj.verify(stored, got["samples"], seed=0).violations
+        assert got["after"] < got["open"]
+        planned = sj.load_plan(probe_dir / "07.json")
+        np.testing.assert_allclose(
+            planned.K, sj.lqr_gains(planned.system, planned.task, planned), rtol=1e-12
+        )
+        assert got["planned"] == sj.verify(planned, got["samples"], seed=0).violations
     else:
         raise AssertionError(f"no numbers checked for {stem}")
 

@@ -20,6 +20,7 @@ from ._errors import SDLCSError as SDLCSError  # noqa: E402
 from ._errors import SolverMissingError as SolverMissingError  # noqa: E402
 from ._feedback import closed_loop_covariance as closed_loop_covariance  # noqa: E402
 from ._feedback import lqr_gains as lqr_gains  # noqa: E402
+from ._feedback import mode_dynamics as mode_dynamics  # noqa: E402
 from ._feedback import simulate_policy as simulate_policy  # noqa: E402
 from ._feedback import with_gains as with_gains  # noqa: E402
 from ._lcs import LCS as LCS  # noqa: E402

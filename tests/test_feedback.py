@@ -315,3 +315,19 @@ def test_feedback_option_is_validated():
     system, task = sj.systems.get("sliding_box", 0.1)
     with pytest.raises(ValueError, match="feedback: only the miqpcc"):
         make_plan(system, task, "nominal", feedback="lqr")
+
+
+def test_cli_plans_a_policy(planned_policy, tmp_path):
+    """`sdlcs plan --feedback lqr` writes the same policy as `plan_miqpcc(feedback="lqr")`
+    (format sdlcs-plan/2, the same gains and inputs)."""
+    from sdlcs_jax._cli import main
+
+    out = tmp_path / "cli.json"
+    args = ["plan", "cartpole_softwalls", "--delta", "0.5", "--contact", "lcp"]
+    args += ["--u-bound", "6", "--feedback", "lqr", "--time-limit", "20", "--quiet"]
+    assert main(args + ["-o", str(out)]) == 0
+    assert json.loads(out.read_text())["format"] == "sdlcs-plan/2"
+    plan = sj.load_plan(out)
+    assert plan.settings["feedback"] == "lqr"
+    np.testing.assert_allclose(np.asarray(plan.u), np.asarray(planned_policy.u), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(plan.K), np.asarray(planned_policy.K), rtol=1e-9)

@@ -1,4 +1,5 @@
-"""`Plan`: an open-loop plan with everything needed to verify it alone."""
+"""`Plan`: a plan (open-loop, or a policy with feedback gains) with everything needed to verify
+it alone."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from ._types import Array, Bool, Float
 
 
 class Plan(eqx.Module):
-    r"""An open-loop plan for `system` under `task`.
+    r"""A plan for `system` under `task`: open-loop inputs, or a feedback policy (`K`).
 
     Arguments:
         system, task: what was planned for (a stored plan is verifiable alone).

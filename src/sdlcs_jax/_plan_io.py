@@ -93,7 +93,7 @@ def _bounds(a) -> list:
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
-    """The JSON-compatible dictionary of `plan` (format sdlcs-plan/1)."""
+    """The JSON-compatible dictionary of `plan` (format sdlcs-plan/1; /2 with gains)."""
     from . import systems
 
     s, t = plan.system, plan.task
@@ -222,7 +222,7 @@ def _open_mode(path: Path) -> int:
 
 
 def save_plan(plan: Plan, path: str | os.PathLike) -> None:
-    """Write `plan` to `path` (JSON, format sdlcs-plan/1, atomic)."""
+    """Write `plan` to `path` (JSON, format sdlcs-plan/1, or /2 for a plan with gains; atomic)."""
     write_json_atomic(path, plan_to_dict(plan))
 
 

@@ -426,12 +426,44 @@ def test_bad_arguments_raise_clear_errors():
 
 
 def test_plans_of_one_system_share_a_compilation():
-    from sdlcs_jax import _verify
-
+    """Plans that differ only in their traced arrays (bounds, inputs, Delta) share one
+    compile: the second `verify` compiles nothing (`Report.compile_s` is 0.0, documented).
+    Catches: the bounds or the plan's inputs in the compile key."""
     verify(terminal_plan(0.1), 1000)
-    before = len(_verify._COMPILED)
-    verify(terminal_plan(0.2, delta=0.3), 1000)
-    assert len(_verify._COMPILED) == before
+    assert verify(terminal_plan(0.2, delta=0.3), 1000).compile_s == 0.0
+
+
+def test_equal_plans_from_two_files_share_one_compile(tmp_path):
+    """Two loads of one plan file rebuild two `AffineModel` objects of equal value: the second
+    `verify` compiles nothing and gives the first's numbers. Catches: the compile cache keyed
+    on the model object (every loaded plan recompiles, about 3 s)."""
+    path = tmp_path / "p.json"
+    sj.save_plan(terminal_plan(0.15), path)
+    a, b = sj.load_plan(path), sj.load_plan(path)
+    assert a.system.model is not b.system.model
+    first, second = verify(a, BLOCK, seed=3), verify(b, BLOCK, seed=3)
+    assert second.compile_s == 0.0
+    assert second.violations == first.violations
+    np.testing.assert_array_equal(second.per_step, first.per_step)
+
+
+def test_plans_of_different_models_never_share_a_compile(tmp_path):
+    """A plan file whose model differs from another's in one entry of A (a constant captured
+    by its `AffineModel`, invisible in the jaxpr's text) compiles its own runner and replays
+    its own dynamics: the planned x was made with the other A, so its replay leaves it.
+
+    Catches: a model fingerprint of the jaxpr's text or shapes alone, or none in the key (the
+    second plan would run on the first's compiled model: compile_s 0, replay on the plan).
+    """
+    path, edited = tmp_path / "p.json", tmp_path / "edited.json"
+    sj.save_plan(terminal_plan(0.12), path)
+    data = json.loads(path.read_text())
+    data["system"]["matrices"]["A"][1][1] = 0.95  # 0.9 in the model that made the plan
+    edited.write_text(json.dumps(data))
+    assert verify(sj.load_plan(path), BLOCK).replay_max_dev < 1e-12
+    other = verify(sj.load_plan(edited), BLOCK)
+    assert other.compile_s > 0.0
+    assert other.replay_max_dev > 1e-3
 
 
 STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
@@ -508,6 +540,45 @@ def test_benchmark_agrees_with_numpy_reference_sample_by_sample(name):
     # test_trajectories_are_the_verified_samples)
     p = ref_violated.mean()
     assert 0.05 < p < 0.95, p  # well inside (0, 1): the comparison sees both verdicts
+
+
+# Per benchmark, a paper-form MIQPCC plan (whose replay leaves the plan and violates) and a
+# contact="lcp" one (whose replay follows it and keeps every constraint).
+REPLAY_PLANS = {
+    "cartpole_softwalls": (
+        "cartpole_softwalls_miqpcc_d0.1.json",
+        CROSS_CHECK_PLANS["cartpole_softwalls"],
+    ),
+    "sliding_box": ("sliding_box_nominal.json", "sliding_box_miqpcc_lcp_d0.5.json"),
+    "dual_manipulators": (
+        "dual_manipulators_miqpcc_d0.3.json",
+        CROSS_CHECK_PLANS["dual_manipulators"],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", systems.names())
+def test_replay_is_the_reference_simulators(name):
+    """`verify`'s noise-free replay (its own JAX rollout at the nominal parameters) against
+    the numpy reference simulator (`simulate`: numpy Lemke, one step at a time): the
+    per-state deviation from the plan to 1e-9 and the replay's verdict, on plans whose
+    replays violate and plans whose replays do not.
+
+    Catches: a replay with the parameter spread or any noise left in, a replay from x0 = 0
+    or with its terminal step's violations dropped.
+    """
+    verdicts = []
+    for file in REPLAY_PLANS[name]:
+        plan = sj.load_plan(STORED / file)
+        report = verify(plan, BLOCK)
+        ref = sj.simulate(plan.system, plan.task.x0, plan.u)
+        dev = np.abs(ref.x - np.asarray(plan.x)).max(axis=0)
+        np.testing.assert_allclose(report.replay_dev, dev, rtol=0, atol=1e-9)
+        G, b, _, active = plan.task.constraint_arrays()
+        assert ref.ok
+        verdicts.append(bool(np.any((ref.x @ G.T > b).T & active)))
+        assert report.replay_violates is verdicts[-1]
+    assert verdicts == [True, False]
 
 
 def test_numpy_verifier_matches_closed_form():

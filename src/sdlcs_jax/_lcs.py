@@ -14,6 +14,7 @@ sample exactly as the physics says.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -276,6 +277,46 @@ def _labels(field: str, given, prefix: str, n: int) -> tuple[str, ...]:
     if len(given) != n:
         raise ValueError(f"SDLCS.{field}: expected {n} names, got {len(given)}")
     return given
+
+
+def model_digest(system: SDLCS) -> str:
+    """A digest of the computation `system.matrices` performs: equal models, equal digests.
+
+    It hashes the model's jaxpr at the nominal parameters (its text, every literal and every
+    captured constant to the bit), so two models that compute the same matrices the same way
+    (an `AffineModel` rebuilt from the same plan file, a function re-imported) share it, and
+    models that differ in any value or operation do not. A model whose jaxpr holds a Python
+    callable (a callback) prints its identity, so such models share only with themselves.
+    """
+    from jax.extend import core as jcore
+
+    params = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in system.params.items()}
+    closed = jax.make_jaxpr(system.model)(params)
+    h = hashlib.sha256()
+
+    def values(vals) -> None:
+        for v in vals:
+            a = np.asarray(v)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+
+    def walk(jaxpr) -> None:
+        h.update(str(jaxpr).encode())
+        literals = [v.val for v in jaxpr.outvars if isinstance(v, jcore.Literal)]
+        for eqn in jaxpr.eqns:
+            literals += [v.val for v in eqn.invars if isinstance(v, jcore.Literal)]
+            for param in eqn.params.values():
+                for sub in param if isinstance(param, (tuple, list)) else (param,):
+                    if isinstance(sub, jcore.ClosedJaxpr):
+                        walk(sub.jaxpr)
+                        values(sub.consts)
+                    elif isinstance(sub, jcore.Jaxpr):
+                        walk(sub)
+        values(literals)
+
+    walk(closed.jaxpr)
+    values(closed.consts)
+    return h.hexdigest()
 
 
 class AffineModel:

@@ -420,6 +420,38 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
     return run, ndev * blocks_per_device
 
 
+def nominal_spec(spec: RolloutSpec) -> RolloutSpec:
+    """The same rollouts without noise at the nominal parameters: the plan's replay.
+
+    Every uncertain parameter sits at its mean (zero spread) and x0, w, v have no factor
+    columns, so every lane of a block is the noise-free rollout of the plan; the dynamics,
+    the LCP solver and the constraint counts are the verifier's own.
+    """
+    return dataclasses.replace(
+        spec,
+        unc_std=np.zeros_like(spec.unc_std),
+        L0=np.zeros((spec.nx, 0)),
+        Lw=np.zeros((spec.nx, 0)),
+        Lv=np.zeros((spec.nc, 0)),
+    )
+
+
+def replayer(spec: RolloutSpec):
+    """A jitted `dyn -> (x (N+1, nx), violates ())`: the noise-free replay of `nominal_spec`.
+
+    `violates` is the rollout's own verdict: a counted constraint violated at a step where it
+    applies, or a failed LCP.
+    """
+    nominal = nominal_spec(spec)
+
+    @jax.jit
+    def replay(dyn):
+        _, (X, _, _, joint) = _block(nominal, jax.random.key(0), 0, dyn, 1, record=True)
+        return X[..., 0], joint[0]
+
+    return replay
+
+
 @partial(jax.jit, static_argnums=0)
 def record_block(spec: RolloutSpec, key, block, dyn):
     """Trajectories of one block: `(counts, (x (N+1,nx,S), lam (N,nc,S), y, joint (S,)))`."""

@@ -22,11 +22,11 @@ import jax
 import numpy as np
 
 from . import _rollout
+from ._lcs import model_digest
 from ._options import EVENTS, UNPROMISED_METHODS, check_choice
 from ._plan import Plan
 from ._probability import clopper_pearson, wilson
 from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
-from ._simulate import simulate
 
 #: The verdict of a report whose plan promises no Delta.
 NO_DELTA = "NO_DELTA"
@@ -46,12 +46,15 @@ DEFAULT_BLOCKS_PER_CALL = 32
 
 @dataclasses.dataclass(eq=False)
 class _CompiledRunner:
-    """The spec and the chunk runner of one plan structure; `executable` once compiled."""
+    """The spec, the chunk runner and the replay of one plan structure; `executable` once
+    compiled."""
 
     spec: _rollout.RolloutSpec
     run: Any  # jitted (key, first_block, dyn, n_total) -> Counts
     blocks: int  # blocks per call, over all devices
+    replay: Any  # jitted dyn -> (x (N+1, nx), violates): the noise-free rollout
     executable: Any = None
+    replay_executable: Any = None
 
 
 _COMPILED: dict[tuple, _CompiledRunner] = {}
@@ -215,7 +218,7 @@ def _structure_key(plan: Plan, events: str, solver, count: bool) -> tuple:
     s, t = plan.system, plan.task
     G, _, _, active = t.constraint_arrays()
     return (
-        s.model,
+        model_digest(s),  # by value: equal models loaded from two files share one compile
         s.param_items,
         s.std_items,
         _digest(s.W, s.V, t.Sigma0, G, active),
@@ -235,7 +238,7 @@ def _compiled(
     if key not in _COMPILED:
         spec = _rollout.make_spec(plan.system, plan.task, events, solver, count=count)
         run, blocks = _rollout.chunk_counter(spec, blocks_per_device)
-        _COMPILED[key] = _CompiledRunner(spec, run, blocks)
+        _COMPILED[key] = _CompiledRunner(spec, run, blocks, _rollout.replayer(spec))
     return _COMPILED[key]
 
 
@@ -393,7 +396,7 @@ def verify(
     # blocks past the last sample are skipped).
     rate = n / max(runner.sampling_s, 1e-9)
 
-    replay_violates, X = _replay(plan, spec.events)
+    replay_violates, X = _replay(runner)
     dev = np.max(np.abs(X - np.asarray(plan.x)), axis=0)
     trajectories, bands = (None, None)
     if keep:
@@ -446,13 +449,17 @@ def verify(
     )
 
 
-def _replay(plan: Plan, events: np.ndarray) -> tuple[bool, np.ndarray]:
-    """The noise-free replay at the nominal parameters (reference simulator, exact LCP):
-    whether it violates a counted constraint (or an LCP fails), and its states (N+1, nx)."""
-    traj = simulate(plan.system, plan.task.x0, plan.u, epsilon=plan.task.epsilon)
-    G, b, _, active = plan.task.constraint_arrays()
-    bad = ~(traj.x @ G.T <= b).T & active  # (L, N+1); NaN counts as a violation
-    return bool(np.any(bad[events]) or not traj.ok), traj.x
+def _replay(runner: _Runner) -> tuple[bool, np.ndarray]:
+    """The noise-free replay at the nominal parameters: the verifier's own rollout without
+    noise (`_rollout.nominal_spec`). Whether it violates a counted constraint (or an LCP
+    fails), and its states (N+1, nx)."""
+    entry = runner.entry
+    if entry.replay_executable is None:
+        t = time.perf_counter()
+        entry.replay_executable = entry.replay.lower(runner.dyn).compile()
+        runner.compile_s += time.perf_counter() - t
+    X, violates = entry.replay_executable(runner.dyn)
+    return bool(violates), np.asarray(X)
 
 
 def _collect(spec, runner, keep: int) -> np.ndarray:

@@ -14,7 +14,7 @@ from scipy import stats
 from test_lcp import independent_replay
 from test_plan import check_plan_by_hand
 
-from sdlcs_jax import compare, simulate, systems
+from sdlcs_jax import compare, simulate, systems, verify
 from sdlcs_jax._compare import (
     LCP_VARIANT_TASK,
     paper_settings,
@@ -97,6 +97,21 @@ def test_rows_use_the_stored_plans_and_the_papers_numbers(compared):
             PAPER_TABLE_I[method, value] if contact == "paper" and method != "nominal" else None
         )
         assert row["paper"] == expected
+
+
+def test_terminal_column_is_verify_on_the_terminal_set(compared):
+    """The terminal-set column, counted in the all-constraints column's Monte Carlo pass,
+    equals a separate `verify(..., events="terminal")` with the same seed, row by row.
+
+    Catches: the column wired to another count or interval, or another seed's draws (the
+    cartpole's running constraints never fail alone: `Report.terminal_violations` itself is
+    tested in tests/test_verify.py, where they do).
+    """
+    _, _, data = compared
+    for (method, value, contact), row in zip(paper_settings(SYSTEM), data["rows"], strict=True):
+        plan = load_plan(PLANS / plan_filename(SYSTEM, method, value, contact))
+        ref = verify(plan, SAMPLES, 3, events="terminal")
+        assert row["terminal"] == {"p": ref.probability, "ci": list(ref.ci)}
 
 
 def test_intervals_are_clopper_pearson_and_contain_the_estimates(compared):

@@ -390,6 +390,8 @@ def test_failed_lcps_are_violations_never_dropped():
     assert np.sum(failed.any(axis=1) & ~bad) > 1000
     assert np.sum(failed.all(axis=1)) > 1000
     assert report.failed_solves > report.lcp_failures
+    # both constraints are terminal: the terminal-set count is the count, failures included
+    assert report.terminal_violations == report.violations
 
 
 def test_replay_deviation_reported():
@@ -402,6 +404,8 @@ def test_replay_deviation_reported():
 
 
 def test_terminal_events_ignore_running_constraints():
+    """Catches: events="terminal" counting the running constraints; the same pass's
+    `terminal_violations` counting them, or not being the events="terminal" count."""
     means, covs = analytic_moments()
     running = sj.upper(0, means[2, 0], 2, 0.1, "running", "x1_run")  # violated ~half the time
     b = means[N, 0] + np.sqrt(covs[N, 0, 0]) * stats.norm.ppf(0.95)
@@ -411,6 +415,8 @@ def test_terminal_events_ignore_running_constraints():
     term = verify(plan, 20_000, seed=1, events="terminal")
     assert full.probability > 0.4
     assert abs(term.probability - 0.05) < 4 * np.sqrt(0.05 * 0.95 / 20_000)
+    # the terminal-set count of the all-constraints pass is the events="terminal" count
+    assert full.terminal_violations == term.violations == term.terminal_violations
 
 
 def test_bad_arguments_raise_clear_errors():

@@ -62,6 +62,7 @@ class RolloutSpec:
     G: np.ndarray  # (L, nx)
     active: np.ndarray  # (L, N+1) bool
     events: np.ndarray  # (L,) bool: which constraints count towards a violation
+    terminal: np.ndarray  # (L,) bool: the terminal set's constraints (events="terminal")
     epsilon: float
     solver: lcp.AbstractLCPSolver
 
@@ -132,7 +133,8 @@ def make_spec(
     varying, _ = _varying_entries(system)
     const = system.nominal.as_dict()
     G, _, _, active = task.constraint_arrays()
-    event_mask = np.ones(G.shape[0], dtype=bool) if events == "all" else task.terminal_mask()
+    terminal = task.terminal_mask()
+    event_mask = np.ones(G.shape[0], dtype=bool) if events == "all" else terminal
     if solver is None:
         solver = select_solver(const["F"], varying["F"], count=count)
     names = system.uncertain
@@ -153,6 +155,7 @@ def make_spec(
         G=G,
         active=active,
         events=event_mask,
+        terminal=terminal,
         epsilon=task.epsilon,
         solver=solver,
     )
@@ -247,6 +250,7 @@ class Counts(NamedTuple):
 
     valid: Array  # () samples counted
     violations: Array  # () samples violating a counted constraint, or with a failed LCP
+    terminal_violations: Array  # () the same with the terminal set's constraints alone
     lcp_failures: Array  # () samples with at least one failed LCP
     failed_solves: Array  # () failed LCPs in all
     mode_agree: Array  # () samples whose realised modes equal the plan's at every step
@@ -339,9 +343,12 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     step_any = jnp.concatenate([outs[1], (_event_any(spec, bad_N) & valid)[None]], axis=0)
     events = jnp.asarray(spec.events)
     joint = (jnp.any(any_l & events[:, None], axis=0) | failed) & valid
+    terminal = jnp.asarray(spec.terminal)
+    joint_terminal = (jnp.any(any_l & terminal[:, None], axis=0) | failed) & valid
     counts = Counts(
         valid=jnp.sum(valid),
         violations=jnp.sum(joint),
+        terminal_violations=jnp.sum(joint_terminal),
         lcp_failures=jnp.sum(failed & valid),
         failed_solves=jnp.sum(outs[2]),
         mode_agree=jnp.sum(jnp.all(agree, axis=0) & valid),

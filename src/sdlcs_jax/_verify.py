@@ -74,6 +74,9 @@ class Report:
 
     samples: int
     violations: int
+    # samples violating a terminal-set constraint or failing an LCP, counted in the same pass:
+    # the `violations` of events="terminal" (what the paper judges ERM and CCC plans by)
+    terminal_violations: int
     probability: float
     ci: tuple[float, float]  # Clopper-Pearson, two-sided at `confidence`
     wilson: tuple[float, float]
@@ -412,6 +415,7 @@ def verify(
     return Report(
         samples=n,
         violations=k,
+        terminal_violations=int(c.terminal_violations),
         probability=k / n,
         ci=clopper_pearson(k, n, confidence),
         wilson=wilson(k, n, confidence),

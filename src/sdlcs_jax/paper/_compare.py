@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._plan_io import load_plan, write_json_atomic, write_text_atomic
+from .._probability import clopper_pearson
 from .._verify import verify
 from ._plans import make_paper_plan
 from ._tables import PAPER_RESULTS, paper_settings, plan_filename
@@ -35,8 +36,9 @@ def compare(
     The methods are every planning method: MIQPCC at the paper's Delta values and the nominal
     (noise-free) plan, each in both contact forms, ERM at the paper's betas and CCC at
     Delta_z = 0.5. Stored plans in `plans_dir` named by `plan_filename` are reused; missing
-    ones are planned. Every plan is verified twice with the same draws: on all constraints and
-    on the terminal set alone (the paper judges its baselines by the terminal set). Rows of
+    ones are planned. Every plan is verified once; its samples are judged on all constraints
+    and, in the same pass, on the terminal set alone (the paper judges its baselines by the
+    terminal set; the numbers are those of `verify(..., events="terminal")`). Rows of
     the nominal plan have `setting` and `value` None.
     """
     rows = []
@@ -51,7 +53,7 @@ def compare(
                 system_name, method, value, time_limit=time_limit, contact=contact
             )
         full = verify(plan, samples, seed, progress=progress)
-        term = verify(plan, samples, seed, events="terminal", progress=progress)
+        k_term = full.terminal_violations  # events="terminal" counted in the same pass
         rows.append(
             {
                 "method": method if contact == "paper" else f"{method} (contact=lcp)",
@@ -60,7 +62,10 @@ def compare(
                 "plan_status": plan.status,
                 "objective": plan.objective,
                 "all": {"p": full.probability, "ci": list(full.ci)},
-                "terminal": {"p": term.probability, "ci": list(term.ci)},
+                "terminal": {
+                    "p": k_term / full.samples,
+                    "ci": list(clopper_pearson(k_term, full.samples, full.confidence)),
+                },
                 "lcp_failures": full.lcp_failures,
                 "mode_agreement": full.mode_agreement,
                 "replay_max_dev": full.replay_max_dev,

@@ -11,18 +11,15 @@ from test_lcp import independent_replay
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax._compare import LCP_VARIANT_TASK
-from sdlcs_jax.baselines import (
+from sdlcs_jax.paper import LCP_VARIANT_TASK, benchmark_plans, format_table, replay_check
+from sdlcs_jax.planners import (
     COMP_TOL,
-    benchmark_plans,
     erm_expectation,
-    format_table,
     plan_ccc,
     plan_erm,
-    replay_check,
+    plan_nominal,
     residuals,
 )
-from sdlcs_jax.plan import plan_nominal
 
 pytest.importorskip("casadi")
 

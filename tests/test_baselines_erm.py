@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from jax.test_util import check_grads
 
-from sdlcs_jax.baselines import erm_expectation
+from sdlcs_jax.planners import erm_expectation
 
 GRID = list(
     itertools.product((-0.5, 0.0, 0.3, 1.0), (-0.2, 0.0, 0.4), (0.01, 0.3, 1.0))

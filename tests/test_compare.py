@@ -14,14 +14,10 @@ from scipy import stats
 from test_lcp import independent_replay
 from test_plan import check_plan_by_hand
 
-from sdlcs_jax import compare, simulate, systems, verify
-from sdlcs_jax._compare import (
-    LCP_VARIANT_TASK,
-    paper_settings,
-    plan_filename,
-)
-from sdlcs_jax._plan_io import load_plan, write_text_atomic
-from sdlcs_jax.baselines import residuals
+from sdlcs_jax import compare, load_plan, simulate, systems, verify
+from sdlcs_jax._plan_io import write_text_atomic
+from sdlcs_jax.paper import LCP_VARIANT_TASK, paper_settings, plan_filename
+from sdlcs_jax.planners import residuals
 
 PLANS = Path(__file__).resolve().parents[1] / "verify" / "plans"
 SYSTEM = "cartpole_softwalls"  # the fastest to verify

@@ -12,16 +12,10 @@ from scipy.stats import norm
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax.paper import LCP_VARIANT_TASK, make_paper_plan, plan_filename
-from sdlcs_jax.plan import (
-    coefficients,
-    paper_plans,
-    plan_miqpcc,
-    plan_nominal,
-    propagate_covariance,
-    psi,
-    sigma_y,
-)
+from sdlcs_jax.paper import LCP_VARIANT_TASK, make_paper_plan, paper_plans, plan_filename
+from sdlcs_jax.planners import plan_miqpcc, plan_nominal, propagate_covariance, sigma_y
+from sdlcs_jax.planners import y_std as psi
+from sdlcs_jax.planners.miqp import coefficients
 
 CARTPOLE = "cartpole_softwalls"
 DELTAS = (0.5, 0.2, 0.1, 0.02)

@@ -135,7 +135,7 @@ def planned():
     sigma_y = "parametric", contact = "lcp", the planner's settings; the benchmark cartpole
     (finite input bounds) and a user's system (one-sided input bound, V != 0, two uncertain
     parameters, a constraint on given steps, Q != 0)."""
-    from sdlcs_jax.plan import plan_miqpcc
+    from sdlcs_jax.planners import plan_miqpcc
 
     system, task = systems.get("cartpole_softwalls", 0.5, u_bound=6.0, sigma_y="parametric")
     cartpole = plan_miqpcc(

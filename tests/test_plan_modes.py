@@ -9,7 +9,7 @@ from sdlcs_jax import PlanningError, systems
 from sdlcs_jax._lcs import jnp
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._plan_io import plan_from_dict, plan_to_dict
-from sdlcs_jax.plan import (
+from sdlcs_jax.planners import (
     plan_miqpcc,
     propagate_covariance,
     propagate_covariance_along_modes,

@@ -6,8 +6,8 @@ import pytest
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax.plan import plan_miqpcc, precheck
-from sdlcs_jax.planners.miqp import _tighten
+from sdlcs_jax.planners import plan_miqpcc
+from sdlcs_jax.planners.miqp import _tighten, precheck
 
 
 @pytest.fixture

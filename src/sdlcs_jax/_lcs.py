@@ -29,7 +29,6 @@ from ._types import Array, Float
 
 #: The matrices of an LCS, in the constructor's order.
 LCS_FIELDS = ("A", "B", "C", "g", "D", "E", "F", "h")
-_LCS_FIELDS = LCS_FIELDS  # the verifier's import (kept until it reads LCS_FIELDS)
 #: y below this (plus the task's epsilon) counts as "in contact" when no epsilon is given.
 CONTACT_TOL = 1e-9
 

@@ -10,7 +10,7 @@ import numpy as np
 from ._lcs import CONTACT_TOL as CONTACT_TOL
 from ._lcs import SDLCS
 from ._lcs import contact_modes as contact_modes  # re-exported: its home is the model
-from .lcp._numpy_lemke import SUCCESS, lemke
+from .lcp import numpy_lemke
 
 
 class Trajectory(NamedTuple):
@@ -58,7 +58,7 @@ def simulate(
     ok = True
     for k in range(N):
         q = m["D"] @ x[k] + m["E"] @ u[k] + m["h"] + v[k]
-        lam[k], y[k], status, _ = lemke(m["F"], q)
-        ok &= status == SUCCESS
+        lam[k], y[k], status, _ = numpy_lemke(m["F"], q)
+        ok &= status == "success"  # numpy_lemke's status of a solved LCP
         x[k + 1] = m["A"] @ x[k] + m["B"] @ u[k] + m["C"] @ lam[k] + m["g"] + w[k]
     return Trajectory(x, lam, y, contact_modes(y, epsilon), bool(ok))

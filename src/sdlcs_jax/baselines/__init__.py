@@ -8,6 +8,8 @@
 >>> plan = plan_erm(system, task, beta=1e3)
 """
 
+import warnings
+
 from ..paper import PAPER_BETAS as PAPER_BETAS
 from ..paper import BaselineRun as BaselineRun
 from ..paper import ReplayCheck as ReplayCheck
@@ -33,3 +35,10 @@ __all__ = [
     "replay_check",
     "residuals",
 ]
+
+warnings.warn(
+    "sdlcs_jax.baselines is deprecated: import from sdlcs_jax.planners "
+    "(ERM, CCC, plan_erm, plan_ccc) and sdlcs_jax.paper (the baseline runs)",
+    DeprecationWarning,
+    stacklevel=2,
+)

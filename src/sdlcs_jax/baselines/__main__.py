@@ -1,4 +1,4 @@
-"""`python -m sdlcs_jax.baselines`: the paper's baseline plans (N = 20) and their replays."""
+"""Deprecated: `python -m sdlcs_jax.paper` (the paper's baseline plans and their replays)."""
 
 from ..paper import benchmark_plans, format_table
 

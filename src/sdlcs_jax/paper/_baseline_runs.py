@@ -2,7 +2,7 @@
 
 `benchmark_plans()` makes them for the three benchmarks; `replay_check` replays a plan's inputs
 through the noise-free reference simulator and measures the terminal-set error. Run
-`python -m sdlcs_jax.baselines` for the table.
+`python -m sdlcs_jax.paper` for the table.
 """
 
 from __future__ import annotations

@@ -9,6 +9,8 @@ chained plans in `sdlcs_jax.paper`. Every old name is re-exported here (`psi` is
 >>> plan = plan_miqpcc(system, task)
 """
 
+import warnings
+
 from .._options import CONTACT_FORMS as CONTACT_FORMS
 from .._options import SIGMA_X_MODES as SIGMA_X_MODES
 from ..paper import paper_plans as paper_plans
@@ -74,3 +76,10 @@ __all__ = [
     "tighten",
     "with_cost_cutoff",
 ]
+
+warnings.warn(
+    "sdlcs_jax.plan is deprecated: import from sdlcs_jax.planners "
+    "(the MIQP layers: sdlcs_jax.planners.miqp; paper_plans: sdlcs_jax.paper)",
+    DeprecationWarning,
+    stacklevel=2,
+)

@@ -1,0 +1,151 @@
+"""The house rules that code can check: no private name imported across packages (an AST scan
+of src/), and the deprecated homes warn, naming the new one."""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import sys
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+#: (importing module, imported dotted name) pairs that may cross a package's privacy, each
+#: with its reason. Empty: every crossing so far had a public route.
+ALLOWED: dict[tuple[str, str], str] = {}
+
+
+def _private(part: str) -> bool:
+    return part.startswith("_") and not (part.startswith("__") and part.endswith("__"))
+
+
+def _module_name(path: Path, root: Path) -> tuple[str, bool]:
+    parts = list(path.relative_to(root).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        return ".".join(parts[:-1]), True
+    return ".".join(parts), False
+
+
+def imports(root: Path, top: str = "sdlcs_jax") -> list[tuple[str, str]]:
+    """Every import of `top` under `root`, relative ones resolved: (importer, dotted name);
+    `from a.b import c` gives `a.b.c` (a name or a module)."""
+    found = []
+    for f in sorted(root.rglob("*.py")):
+        importer, is_package = _module_name(f, root)
+        package = importer if is_package else importer.rpartition(".")[0]
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                dotted = [f"{target}.{a.name}" for a in node.names]
+            elif isinstance(node, ast.Import):
+                dotted = [a.name for a in node.names]
+            else:
+                continue
+            found += [(importer, d) for d in dotted if d.split(".")[0] == top]
+    return found
+
+
+def private_imports(root: Path) -> list[tuple[str, str, str]]:
+    """Every import under `root` that crosses privacy, as (importer, imported name, rule).
+
+    "package": a name whose first private component (`_y` in `a.x._y.z`) belongs to a package
+    (`a.x`) that does not contain the importer. "module": a private name that is not a module
+    (`from a._m import _helper`) imported from another module, whatever the package.
+    """
+    modules = {_module_name(f, root)[0] for f in root.rglob("*.py")}
+    found = []
+    for importer, dotted in imports(root):
+        parts = dotted.split(".")
+        owner = next((".".join(parts[:i]) for i, p in enumerate(parts) if _private(p)), None)
+        if owner is not None and not (importer == owner or importer.startswith(owner + ".")):
+            found.append((importer, dotted, "package"))
+        elif _private(parts[-1]) and dotted not in modules:
+            found.append((importer, dotted, "module"))
+    return found
+
+
+def test_no_private_name_is_imported_across_packages():
+    """Catches: e.g. `from .lcp._numpy_lemke import lemke` in `sdlcs_jax._simulate` (what
+    there was: `sdlcs_jax.lcp` exports it as `numpy_lemke`), or a private helper such as
+    `_shape_error` imported from another module."""
+    found = [f for f in private_imports(SRC) if (f[0], f[1]) not in ALLOWED]
+    assert found == []
+    assert all((imp, name) in {(f[0], f[1]) for f in private_imports(SRC)} for imp, name in ALLOWED)
+
+
+def test_the_scan_finds_each_kind_of_crossing(tmp_path):
+    """The scan itself on a small tree with one crossing of each kind and allowed imports
+    (a package's own private module, the root's private modules from anywhere below it)."""
+    pkg = tmp_path / "sdlcs_jax"
+    for d in (pkg, pkg / "sub", pkg / "other"):
+        d.mkdir()
+        (d / "__init__.py").write_text("")
+    (pkg / "_core.py").write_text("VALUE = 1\n_helper = 2\n")
+    (pkg / "sub" / "_impl.py").write_text("X = 1\n")
+    (pkg / "sub" / "api.py").write_text("from ._impl import X\nfrom .._core import VALUE\n")
+    (pkg / "other" / "bad.py").write_text(
+        "from ..sub._impl import X\nfrom .._core import _helper\nimport sdlcs_jax.sub._impl\n"
+    )
+    assert sorted(private_imports(tmp_path)) == [
+        ("sdlcs_jax.other.bad", "sdlcs_jax._core._helper", "module"),
+        ("sdlcs_jax.other.bad", "sdlcs_jax.sub._impl", "package"),
+        ("sdlcs_jax.other.bad", "sdlcs_jax.sub._impl.X", "package"),
+    ]
+
+
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ("sdlcs_jax.plan", "sdlcs_jax.planners"),
+        ("sdlcs_jax.baselines", "sdlcs_jax.planners"),
+        ("sdlcs_jax._compare", "sdlcs_jax.paper"),
+        ("sdlcs_jax._planning", "sdlcs_jax.planners"),
+    ],
+)
+def test_deprecated_homes_warn_naming_the_new_one(old, new, monkeypatch):
+    """Importing an old home warns (DeprecationWarning) and names the new home; its names
+    still work. Catches: a removed warning, or one that points nowhere."""
+    monkeypatch.delitem(sys.modules, old, raising=False)
+    with pytest.warns(DeprecationWarning, match=rf"{old} is deprecated: import from {new}"):
+        module = importlib.import_module(old)
+    assert module.__name__ == old
+
+
+def test_nothing_in_the_project_uses_a_deprecated_home():
+    """src/, notebooks/, benchmarks/ and the README import the new homes alone (the old homes'
+    own files aside). Catches: an old import path left in a notebook or in a module."""
+    root = SRC.parent
+    old = ("sdlcs_jax.plan", "sdlcs_jax.baselines", "sdlcs_jax._compare", "sdlcs_jax._planning")
+    own = {
+        SRC / "sdlcs_jax" / "plan" / "__init__.py",
+        SRC / "sdlcs_jax" / "baselines" / "__init__.py",
+        SRC / "sdlcs_jax" / "baselines" / "__main__.py",
+        SRC / "sdlcs_jax" / "_compare.py",
+        SRC / "sdlcs_jax" / "_planning.py",
+    }
+    texts = [root / "README.md"]
+    for d in ("src", "notebooks", "benchmarks"):
+        texts += [p for p in (root / d).rglob("*") if p.suffix in (".py", ".ipynb", ".md")]
+    users = []
+    for p in texts:
+        if p in own:
+            continue
+        text = p.read_text()
+        for name in old + ("sj.plan", "sj.baselines"):
+            if any(f"{name}{end}" in text for end in (" ", ".", "\n", "\\n", '"', "'", "`")):
+                users.append((str(p.relative_to(root)), name))
+    assert users == []
+    # and no import in src/, relative ones resolved, outside the old homes themselves
+    found = [
+        (imp, name)
+        for imp, name in imports(SRC)
+        if any(name == o or name.startswith(o + ".") for o in old)
+        and not any(imp == o or imp.startswith(o + ".") for o in old)
+    ]
+    assert found == []

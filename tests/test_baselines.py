@@ -6,8 +6,8 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import independent_replay
 from scipy.stats import norm
-from test_lcp import independent_replay
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems

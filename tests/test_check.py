@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import sdlcs_jax as sj
+from sdlcs_jax import SequentialTest, look_schedule, sample_key
 from sdlcs_jax._checks import (
     ChecksFileError,
     corrected_confidence,
@@ -21,11 +22,9 @@ from sdlcs_jax._checks import (
     run_checks,
 )
 from sdlcs_jax._cli import EXIT_FAIL, EXIT_OK, EXIT_UNDECIDED, EXIT_USAGE, main
-from sdlcs_jax._sequential import SequentialTest, look_schedule
-from sdlcs_jax._verify import sample_key
 
 sys.path.insert(0, os.path.dirname(__file__))
-from test_verify import terminal_plan  # noqa: E402
+from helpers import terminal_plan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STORED = ROOT / "verify" / "plans"
@@ -39,7 +38,7 @@ sys.path.insert(0, {tests!r})
 import sdlcs_jax as sj
 sj.use_host_devices({devices})
 import jax
-import test_verify as tv
+import helpers as tv
 r = sj.check(tv.terminal_plan({p}), {delta}, max_samples={budget}, seed={seed})
 print(json.dumps({{"devices": len(jax.devices()), "samples": r.samples,
                    "violations": r.violations, "looks": r.looks, "verdict": r.verdict,

@@ -13,10 +13,8 @@ import numpy as np
 import pytest
 from test_plan_io import MALFORMED_FILES
 
-from sdlcs_jax import load_plan, systems
+from sdlcs_jax import load_plan, plan_from_inputs, save_plan, systems
 from sdlcs_jax._cli import _parser, main
-from sdlcs_jax._plan import plan_from_inputs
-from sdlcs_jax._plan_io import save_plan
 
 
 def _cartpole_plan(delta=0.5):

@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import check_plan_by_hand, independent_replay
 from scipy import stats
-from test_lcp import independent_replay
-from test_plan import check_plan_by_hand
 
 from sdlcs_jax import compare, load_plan, simulate, systems, verify
 from sdlcs_jax._plan_io import write_text_atomic

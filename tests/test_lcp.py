@@ -8,8 +8,6 @@ solution Lemke and Enumeration never fail.
 
 import contextlib
 import dataclasses
-import functools
-import itertools
 import re
 
 import equinox as eqx
@@ -17,6 +15,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import (
+    assert_solves,
+    box,
+    brute_force,
+    cartpole,
+    distinct,
+    dual,
+    p_matrices,
+    problem_sets,
+    reference,
+    spd_dominant,
+    stack,
+)
 from hypothesis import event, given, settings
 from hypothesis import strategies as st
 
@@ -25,60 +36,6 @@ from sdlcs_jax.lcp import RESULTS
 
 # ----------------------------------------------------------------------------------------
 # Independent reference
-
-
-def brute_force(F, q, tol=1e-9, cond_max=1e9):
-    """Every complementary basic solution `(S, lam)` of LCP(F, q), basis by basis."""
-    F = np.asarray(F, float)
-    q = np.asarray(q, float)
-    n = len(q)
-    scale = 1.0 + np.abs(q).max()
-    out = []
-    for S in itertools.product((False, True), repeat=n):
-        S = np.array(S, bool)
-        lam = np.zeros(n)
-        if S.any():
-            A = F[np.ix_(S, S)]
-            if np.linalg.cond(A) > cond_max:
-                continue
-            lam[S] = np.linalg.solve(A, -q[S])
-        y = q + F @ lam
-        if lam.min() >= -tol * scale and y.min() >= -tol * scale:
-            out.append((S, np.maximum(lam, 0.0)))
-    return out
-
-
-def independent_replay(plan):
-    """The noise-free replay of `plan.u` from x0 at the nominal matrices, every LCP solved by
-    `brute_force`: of its tolerance-feasible solutions the most nearly exact one (at q ~ 0,
-    lambda = 0 and lambda = -q / F both pass the tolerance), and every exact one must move
-    the state alike (sticking friction: lambda+ = lambda- is free, C lambda is not)."""
-    m = plan.system.nominal.as_dict()
-    u = np.asarray(plan.u)
-    X = [np.asarray(plan.task.x0, dtype=float)]
-    for k in range(plan.task.horizon):
-        q = m["D"] @ X[-1] + m["E"] @ u[k] + m["h"]
-        sols = [lam for _, lam in brute_force(m["F"], q)]
-        assert sols, k
-        scale = 1.0 + np.abs(q).max()
-        misfit = [
-            max(-np.min(q + m["F"] @ lam), np.max(np.abs(lam * (q + m["F"] @ lam))), 0.0)
-            for lam in sols
-        ]
-        best = sols[int(np.argmin(misfit))]
-        for lam, e in zip(sols, misfit, strict=True):
-            if e <= 1e-12 * scale:
-                np.testing.assert_allclose(m["C"] @ lam, m["C"] @ best, rtol=0, atol=1e-9)
-        X.append(m["A"] @ X[-1] + m["B"] @ u[k] + m["C"] @ best + m["g"])
-    return np.array(X)
-
-
-def distinct(solutions, atol=1e-7):
-    kept = []
-    for _, lam in solutions:
-        if not any(np.allclose(lam, other, atol=atol) for other in kept):
-            kept.append(lam)
-    return kept
 
 
 def preferred(solutions):
@@ -96,103 +53,8 @@ def result_at(sol, b):
     return jax.tree.map(lambda x: x[b], sol.result)
 
 
-def assert_solves(F, q, lam, y, what="", sign_tol=0.0):
-    """lam >= 0, y >= 0, y = q + F lam and lam_i y_i = 0, to scaled tolerances."""
-    F, q, lam, y = (np.asarray(a, float) for a in (F, q, lam, y))
-    scale = (1.0 + np.abs(q).max()) * (1.0 + np.abs(lam).max())
-    assert np.all(lam >= -sign_tol * scale) and np.all(y >= -sign_tol * scale), what
-    np.testing.assert_allclose(y, q + F @ lam, atol=1e-8 * scale, err_msg=what)
-    assert np.all(np.abs(lam * y) <= 1e-9 * scale * (1.0 + np.abs(F).max())), what
-
-
 # ----------------------------------------------------------------------------------------
 # Problem sets (fixed seeds): each is a list of (F, q) of one size n.
-
-
-def p_matrices(rng, n, count):
-    out = []
-    for _ in range(count):
-        A = rng.normal(size=(n, n))
-        K = rng.normal(size=(n, n))
-        # Positive definite symmetric part: a P-matrix, unique solution.
-        F = A @ A.T / n + 0.2 * np.eye(n) + 0.5 * (K - K.T)
-        out.append((F, rng.normal(size=n)))
-    return out
-
-
-def psd_matrices(rng, n, count):
-    out = []
-    for _ in range(count):
-        A = rng.normal(size=(n, max(1, n - 1)))
-        K = rng.normal(size=(n, n))
-        F = A @ A.T + 0.3 * (K - K.T)  # positive semidefinite, singular
-        out.append((F, rng.normal(size=n)))
-    return out
-
-
-def spd_dominant(rng, n, count):
-    out = []
-    for _ in range(count):
-        A = rng.uniform(-1, 1, size=(n, n))
-        F = (A + A.T) / 2 + n * np.eye(n)
-        out.append((F, rng.normal(size=n)))
-    return out
-
-
-def _system_q(name, rng, count, degenerate):
-    system, _ = systems.get(name)
-    m = system.nominal.as_dict()
-    out = []
-    for k in range(count):
-        x = rng.normal(scale=0.1, size=system.nx)
-        u = rng.normal(size=system.nu)
-        if degenerate:
-            # Coarse grids make exact ties and zeros (stick/slip boundaries, touching).
-            x = np.round(x * 10) / 10 * (k % 3 != 0)
-            u = np.round(u) * (k % 4 != 0)
-        q = m["D"] @ x + m["E"] @ u + m["h"]
-        out.append((m["F"], q))
-    return out
-
-
-def box(rng, count, degenerate=False):
-    return _system_q("sliding_box", rng, count, degenerate)
-
-
-def dual(rng, count, degenerate=False):
-    out = []
-    for F, q in _system_q("dual_manipulators", rng, count, degenerate):
-        F = F.copy()
-        F[0, 0] = F[1, 1] = 0.01 + 1e-4 * rng.normal()  # the sampled 1/k
-        out.append((F, q))
-    return out
-
-
-def cartpole(rng, count):
-    out = []
-    for F, q in _system_q("cartpole_softwalls", rng, count, False):
-        F = F.copy()
-        F[0, 0] += 1e-5 * rng.normal()
-        F[1, 1] += 1e-5 * rng.normal()
-        out.append((F, q * 3))
-    return out
-
-
-def problem_sets():
-    rng = np.random.default_rng(20220302)
-    sets = {}
-    # Sizes 2, 3 and 5 only: every size is one more compilation per solver.
-    for n in (2, 3, 5):
-        sets[f"p_matrix_{n}"] = p_matrices(rng, n, 24)
-    for n in (3, 5):
-        sets[f"psd_{n}"] = psd_matrices(rng, n, 24)
-    sets["spd_dominant_3"] = spd_dominant(rng, 3, 24)
-    sets["box"] = box(rng, 24)
-    sets["box_degenerate"] = box(rng, 24, degenerate=True)
-    sets["dual"] = dual(rng, 24)
-    sets["dual_degenerate"] = dual(rng, 24, degenerate=True)
-    sets["cartpole"] = cartpole(rng, 24)
-    return sets
 
 
 SETS = problem_sets()
@@ -204,17 +66,6 @@ SOLVERS = {
     "diagonal": (lcp.Diagonal(), {"cartpole"}),
     "auto": (lcp.Auto(), set(SETS)),
 }
-
-
-@functools.cache
-def reference(set_name):
-    return [brute_force(F, q) for F, q in SETS[set_name]]
-
-
-def stack(problems):
-    F = np.stack([F for F, _ in problems], axis=-1)
-    q = np.stack([q for _, q in problems], axis=-1)
-    return F, q
 
 
 SYSTEM_SETS = ("box", "box_degenerate", "dual", "dual_degenerate", "cartpole")

@@ -1,9 +1,9 @@
-"""Block-triangular LCPs against the brute-force reference of test_lcp."""
+"""Block-triangular LCPs against the brute-force reference (tests/helpers.py)."""
 
 import jax
 import numpy as np
 import pytest
-from test_lcp import SETS, assert_solves, brute_force, distinct, reference, stack
+from helpers import assert_solves, brute_force, distinct, problem_sets, reference, stack
 
 from sdlcs_jax import lcp, systems
 from sdlcs_jax.lcp import RESULTS
@@ -11,6 +11,8 @@ from sdlcs_jax.lcp._block import triangular_blocks
 
 DUAL_VARYING = np.zeros((5, 5), dtype=bool)
 DUAL_VARYING[0, 0] = DUAL_VARYING[1, 1] = True  # the sampled 1/k
+
+SETS = problem_sets()
 
 
 def dual_F():

@@ -158,9 +158,12 @@ def probe_cell(stem: str) -> str:
 
 def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
     """The notebook's numbers against the library, run here with the notebook's settings."""
-    from test_intervals import clopper_pearson_reference, exact_coverage
-    from test_lcp import independent_replay
-    from test_plan import check_plan_by_hand
+    from helpers import (
+        check_plan_by_hand,
+        clopper_pearson_reference,
+        exact_coverage,
+        independent_replay,
+    )
 
     import sdlcs_jax as sj
 

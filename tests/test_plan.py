@@ -8,6 +8,7 @@ from pathlib import Path
 import cvxpy as cp
 import numpy as np
 import pytest
+from helpers import check_plan_by_hand
 from scipy.stats import norm
 
 import sdlcs_jax as sj
@@ -135,78 +136,6 @@ def test_sigma_y_readings_by_hand():
 
 
 # --- plans ---------------------------------------------------------------------------------
-
-
-def _worst_case_std(system, field, lambda_u):
-    r"""Per row i of `field` (C or F): $\sqrt{\sum_j \sigma_j^2 (\sum_l |\partial M_{il} /
-    \partial\theta_j| \lambda_{u,l})^2}$, the derivatives by central differences of the model
-    (the benchmarks are affine in their parameters)."""
-    var = 0.0
-    for p, std in system.param_std.items():
-        step = 1e-3 * abs(system.params[p])
-        up = np.asarray(getattr(system.matrices({p: system.params[p] + step}), field))
-        dn = np.asarray(getattr(system.matrices({p: system.params[p] - step}), field))
-        var = var + (std * (np.abs((up - dn) / (2 * step)) @ np.asarray(lambda_u))) ** 2
-    return np.sqrt(var)
-
-
-def independent_covariance(system, task):
-    r"""MODELS.md's recursion in numpy: $\Sigma_{k+1} = A\Sigma_k A^\top +
-    \Sigma_{C\lambda}(\lambda_u) + W$, $\Sigma_0$ = Sigma0, $\Sigma_{C\lambda}$ diagonal with
-    the worst-case variance of each row of $C\lambda$."""
-    A = np.asarray(system.nominal.A)
-    step_noise = np.diag(_worst_case_std(system, "C", task.lambda_u) ** 2 * np.ones(system.nx))
-    S = [np.asarray(task.Sigma0, dtype=float)]
-    for _ in range(task.horizon):
-        S.append(A @ S[-1] @ A.T + step_noise + np.asarray(system.W))
-    return np.array(S)
-
-
-def independent_psi(system, task):
-    r"""$\psi_{k,i} = \sqrt{\Sigma_{y,ii}}$ of the paper's reading (assumption 3): only
-    $F\lambda$ random, at $\lambda_u$, plus V; the same at every step."""
-    assert task.sigma_y == "paper"
-    var = _worst_case_std(system, "F", task.lambda_u) ** 2 + np.diag(np.asarray(system.V))
-    return np.broadcast_to(np.sqrt(var), (task.horizon, system.nc))
-
-
-def check_plan_by_hand(plan, tol=1e-6):
-    """Every constraint of the paper's MIQPCC (either contact form), re-derived from the
-    plan's own fields and the state covariance and psi computed here (the plan's must equal
-    them)."""
-    system, task = plan.system, plan.task
-    # (plan files older than the sigma_x option carry no such setting: the paper's)
-    assert plan.settings.get("sigma_x", "paper") == "paper" and task.sigma_y == "paper"
-    m = system.nominal.as_dict()
-    u, x, lam, z = (np.asarray(a) for a in (plan.u, plan.x, plan.lam, plan.z))
-    N, nc = task.horizon, system.nc
-    theta = task.delta / (2 * N * nc)
-    zeta, eta = norm.ppf(1 - theta / 2), norm.ppf(1 - theta)
-    ps = independent_psi(system, task)
-    np.testing.assert_allclose(np.asarray(plan.psi), ps, rtol=1e-9, atol=1e-15)
-    eps, lu = task.epsilon, np.asarray(task.lambda_u)
-    np.testing.assert_allclose(x[0], np.asarray(task.x0), atol=tol)
-    dyn = x[:-1] @ m["A"].T + u @ m["B"].T + lam @ m["C"].T + m["g"]
-    np.testing.assert_allclose(x[1:], dyn, atol=tol)
-    y = x[:-1] @ m["D"].T + u @ m["E"].T + lam @ m["F"].T + m["h"]
-    assert np.all(lam >= -tol) and np.all(lam <= lu + tol)
-    assert np.all(lam[~z] <= tol)  # no contact: lambda = 0 (lambda <= M z0)
-    # contact: ybar in [zeta psi, epsilon - zeta psi] (the paper's form) or ybar = 0 ("lcp")
-    lo, hi = (zeta * ps, eps - zeta * ps) if plan.settings["contact"] == "paper" else (0 * ps,) * 2
-    assert np.all(y[z] >= lo[z] - tol) and np.all(y[z] <= hi[z] + tol)
-    assert np.all(y[~z] >= eps + eta * ps[~z] - tol) and np.all(y[~z] <= task.big_m + tol)
-    assert np.all(u <= np.asarray(task.u_max) + tol) and np.all(u >= np.asarray(task.u_min) - tol)
-    G, b, risk, active = task.constraint_arrays()
-    Sx = independent_covariance(system, task)
-    np.testing.assert_allclose(np.asarray(plan.Sigma_x), Sx, rtol=1e-12, atol=1e-18)
-    for l in range(len(b)):
-        for k in np.flatnonzero(active[l]):
-            kappa = np.sqrt(G[l] @ Sx[k] @ G[l])
-            assert G[l] @ x[k] <= b[l] - norm.ppf(1 - risk[l]) * kappa + tol
-    cost = sum(
-        x[k] @ np.asarray(task.Q) @ x[k] + u[k] @ np.asarray(task.R) @ u[k] for k in range(N)
-    )
-    assert plan.objective == pytest.approx(cost, rel=1e-6, abs=1e-9)
 
 
 def test_plans_satisfy_their_own_constraints(cartpole_plans):

@@ -17,9 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import sdlcs_jax as sj
-from sdlcs_jax import systems
-from sdlcs_jax._lcs import AffineModel
-from sdlcs_jax._plan import plan_from_inputs
+from sdlcs_jax import AffineModel, plan_from_inputs, systems
 from sdlcs_jax._plan_io import (
     load_plan,
     parse_json,

@@ -1,13 +1,12 @@
 """The state covariance along the plan's contact modes (`sigma_x="modes"`): against sampled
 exact-LCP rollouts, as a fixed point of the planner, and the promise it restores."""
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import sdlcs_jax as sj
-from sdlcs_jax import PlanningError, systems
-from sdlcs_jax._lcs import jnp
-from sdlcs_jax._plan import plan_from_inputs
+from sdlcs_jax import PlanningError, plan_from_inputs, systems
 from sdlcs_jax._plan_io import plan_from_dict, plan_to_dict
 from sdlcs_jax.planners import (
     plan_miqpcc,

@@ -14,12 +14,8 @@ import pytest
 from scipy import integrate, stats
 
 import sdlcs_jax as sj
-from sdlcs_jax._sequential import (
-    SequentialTest,
-    exact_oc,
-    fixed_n_boundaries,
-    look_schedule,
-)
+from sdlcs_jax import SequentialTest, look_schedule
+from sdlcs_jax._sequential import exact_oc, fixed_n_boundaries
 
 ALPHA = 0.05
 

@@ -6,8 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from sdlcs_jax import load_plan
-from sdlcs_jax._verify import check
+from sdlcs_jax import check, load_plan
 from sdlcs_jax.testing import assert_violation_probability
 
 VERIFY = Path(__file__).parents[1] / "verify"

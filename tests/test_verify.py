@@ -8,87 +8,15 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DT, SYSTEM, N, U, analytic_moments, task_with, terminal_plan
 from scipy import stats
 
 import sdlcs_jax as sj
-from sdlcs_jax import systems
-from sdlcs_jax._plan import plan_from_inputs
-from sdlcs_jax._probability import clopper_pearson
-from sdlcs_jax._rollout import BLOCK
-from sdlcs_jax._verify import check, trajectories, verify
-
-DT = 0.1
-N = 6
-
-
-def linear_model(p):
-    """Contact-free: q = 10 > 0 always, so lambda = 0; an uncertain constant drift in g."""
-    return sj.lcs(
-        A=[[1.0, DT], [0.0, 0.9]],
-        B=[[0.0], [DT]],
-        C=[[0.0], [0.0]],
-        D=[[0.0, 0.0]],
-        E=[[0.0]],
-        F=[[1.0]],
-        h=[10.0],
-        g=sj._lcs.jnp.stack([p["drift"] * DT, 0.0 * p["drift"]]),
-    )
-
-
-SYSTEM = sj.SDLCS(
-    linear_model,
-    {"drift": 0.0},
-    {"drift": 0.05},
-    W=np.diag([1e-4, 4e-4]),
-    name="linear_test",
-)
-U = np.array([[1.0], [0.5], [0.0], [-0.5], [0.2], [0.0]])
-SIGMA0 = np.diag([1e-3, 2e-4])
-
-
-def analytic_moments():
-    """Exact mean and covariance of x_k, with the drift as a constant augmented state."""
-    A = np.array([[1.0, DT, DT], [0.0, 0.9, 0.0], [0.0, 0.0, 1.0]])
-    B = np.array([0.0, DT, 0.0])
-    m = np.array([0.2, 0.0, 0.0])
-    S = np.zeros((3, 3))
-    S[:2, :2] = SIGMA0
-    S[2, 2] = 0.05**2
-    W = np.zeros((3, 3))
-    W[:2, :2] = np.diag([1e-4, 4e-4])
-    means, covs = [m[:2]], [S[:2, :2]]
-    for k in range(N):
-        m = A @ m + B * U[k, 0]
-        S = A @ S @ A.T + W
-        means.append(m[:2])
-        covs.append(S[:2, :2])
-    return np.array(means), np.array(covs)
-
-
-def task_with(constraints, delta=0.2):
-    return sj.Task(
-        horizon=N,
-        dt=DT,
-        x0=[0.2, 0.0],
-        Sigma0=SIGMA0,
-        Q=np.zeros((2, 2)),
-        R=[[1.0]],
-        constraints=constraints,
-        epsilon=0.01,
-        big_m=100.0,
-        lambda_u=[1.0],
-        delta=delta,
-    )
-
-
-def terminal_plan(p_true, delta=0.2):
-    """A plan whose only constraint, x1_N <= b, fails with probability exactly p_true."""
-    means, covs = analytic_moments()
-    b = means[N, 0] + np.sqrt(covs[N, 0, 0]) * stats.norm.ppf(1 - p_true)
-    task = task_with([sj.upper(0, b, 2, 0.1, "terminal", "x1_N")], delta)
-    return plan_from_inputs(SYSTEM, task, U)
+from sdlcs_jax import check, clopper_pearson, plan_from_inputs, systems, trajectories, verify
+from sdlcs_jax._rollout import BLOCK  # the rollouts' block of random numbers
 
 
 def test_probability_matches_closed_form():
@@ -181,8 +109,8 @@ _DEVICE_SCRIPT = """
 import json, sys
 import jax
 sys.path.insert(0, {tests!r})
-import test_verify as tv
-from sdlcs_jax._verify import verify
+import helpers as tv
+from sdlcs_jax import verify
 r = verify(tv.terminal_plan(0.3), 40_000, seed=21, chunk_size=4096)
 print(json.dumps({{"devices": len(jax.devices()), "violations": r.violations,
                    "per_step": r.per_step.tolist()}}))
@@ -242,7 +170,7 @@ def floor_model(p):
         D=np.eye(2),
         E=np.zeros((2, 1)),
         F=np.eye(2),
-        h=sj._lcs.jnp.stack([p["h1"], p["h2"]]),
+        h=jnp.stack([p["h1"], p["h2"]]),
     )
 
 
@@ -319,7 +247,7 @@ def test_contact_closed_form(b1, replay_violates):
     as y <= 0 instead of y <= epsilon; the channels of mode_agreement_per_channel swapped;
     the terminal step left out of replay_violates; the Wilson interval at another level.
     """
-    from test_intervals import clopper_pearson_reference, wilson_reference
+    from helpers import clopper_pearson_reference, wilson_reference
 
     lo2 = 0.005
     p1, p2, c1, c2 = floor_one_step_truth(b1, lo2)
@@ -358,9 +286,7 @@ class FailsInContact(sj.lcp.AbstractLCPSolver):
         from sdlcs_jax.lcp._solution import RESULTS, code, results_from_codes
 
         sol = sj.lcp.Diagonal().compute(state, q)
-        codes = sj._lcs.jnp.where(
-            q[0] < 0, code(RESULTS.max_steps_reached), code(RESULTS.successful)
-        )
+        codes = jnp.where(q[0] < 0, code(RESULTS.max_steps_reached), code(RESULTS.successful))
         return sj.lcp.Solution(sol.lam, sol.y, results_from_codes(codes), sol.stats)
 
 
@@ -488,13 +414,12 @@ def rollout_draws(plan, samples, seed):
     """The verifier's own draws of its first `samples` samples, in physical units: parameters,
     x0, w (S, N, nx) and v (S, N, nc); the factors checked against the covariances here."""
     from sdlcs_jax import _rollout
-    from sdlcs_jax._verify import sample_key
 
     system, task = plan.system, plan.task
     spec = _rollout.make_spec(system, task, "all")
     for L, cov in ((spec.L0, task.Sigma0), (spec.Lw, system.W), (spec.Lv, system.V)):
         np.testing.assert_allclose(L @ L.T, np.asarray(cov), rtol=1e-12, atol=1e-300)
-    key = sample_key(plan, seed)  # the verifier's key of this plan's samples
+    key = sj.sample_key(plan, seed)  # the verifier's key of this plan's samples
     draw = jax.jit(lambda b: _rollout._draw(spec, key, b))
     parts = [draw(b) for b in range(-(-samples // BLOCK))]
     theta, e0, w, v = (np.concatenate([np.asarray(p[i]) for p in parts], axis=-1) for i in range(4))
@@ -688,7 +613,7 @@ def test_chunks_in_flight_do_not_change_the_counts():
 def test_unpromised_plans_have_no_planned_delta():
     from pathlib import Path
 
-    from sdlcs_jax._verify import NO_DELTA, planned_delta
+    from sdlcs_jax import NO_DELTA, planned_delta
 
     stored = Path(__file__).resolve().parents[1] / "verify" / "plans"
     erm = sj.load_plan(stored / "sliding_box_erm_b1000.json")

@@ -43,9 +43,12 @@ from ._task import Task as Task  # noqa: E402
 from ._task import lower as lower  # noqa: E402
 from ._task import two_sided as two_sided  # noqa: E402
 from ._task import upper as upper  # noqa: E402
+from ._verify import NO_DELTA as NO_DELTA  # noqa: E402
 from ._verify import CheckResult as CheckResult  # noqa: E402
 from ._verify import Report as Report  # noqa: E402
 from ._verify import check as check  # noqa: E402
+from ._verify import planned_delta as planned_delta  # noqa: E402
+from ._verify import sample_key as sample_key  # noqa: E402
 from ._verify import trajectories as trajectories  # noqa: E402
 from ._verify import verify as verify  # noqa: E402
 from .paper import compare as compare  # noqa: E402

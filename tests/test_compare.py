@@ -254,7 +254,7 @@ def test_stored_nominal_plan_satisfies_its_own_constraints(name, tol=1e-6):
 
 # The README's replay claims ("Results"), as measured on the stored plans. Paper form: the
 # largest deviation, on which state, and its range over the four Deltas (the README quotes
-# 0.24 rad/s and 0.45 m/s; the dual manipulators' Delta = 0.2 plan deviates 0.37 m/s). The
+# 0.24 rad/s and 0.46 m/s; the dual manipulators' Delta = 0.2 plan deviates 0.37 m/s). The
 # sliding box deviates 2.5e-3 m/s and keeps every constraint. contact="lcp": the largest
 # deviation per system (the README says "to 1e-7"; the dual manipulators' stiff arm contacts
 # leave up to 1.5e-5 m/s, the MIQP's feasibility tolerance through lambda / k).

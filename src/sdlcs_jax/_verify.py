@@ -98,7 +98,7 @@ class Report:
     solver: str
     devices: int
     wall_s: float
-    compile_s: float
+    compile_s: float  # XLA compilation in this call (runner, replay); 0.0: compiled before
     rollouts_per_s: float
     trajectories: np.ndarray | None = None  # (keep, N+1, nx)
     bands: dict[float, tuple[np.ndarray, np.ndarray]] | None = None

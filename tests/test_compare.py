@@ -10,18 +10,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import check_plan_by_hand, independent_replay
 from scipy import stats
-from test_lcp import independent_replay
-from test_plan import check_plan_by_hand
 
-from sdlcs_jax import compare, simulate, systems
-from sdlcs_jax._compare import (
-    LCP_VARIANT_TASK,
-    paper_settings,
-    plan_filename,
-)
-from sdlcs_jax._plan_io import load_plan, write_text_atomic
-from sdlcs_jax.baselines import residuals
+from sdlcs_jax import compare, load_plan, simulate, systems, verify
+from sdlcs_jax._plan_io import write_text_atomic
+from sdlcs_jax.paper import LCP_VARIANT_TASK, paper_settings, plan_filename
+from sdlcs_jax.planners import residuals
 
 PLANS = Path(__file__).resolve().parents[1] / "verify" / "plans"
 SYSTEM = "cartpole_softwalls"  # the fastest to verify
@@ -97,6 +92,21 @@ def test_rows_use_the_stored_plans_and_the_papers_numbers(compared):
             PAPER_TABLE_I[method, value] if contact == "paper" and method != "nominal" else None
         )
         assert row["paper"] == expected
+
+
+def test_terminal_column_is_verify_on_the_terminal_set(compared):
+    """The terminal-set column, counted in the all-constraints column's Monte Carlo pass,
+    equals a separate `verify(..., events="terminal")` with the same seed, row by row.
+
+    Catches: the column wired to another count or interval, or another seed's draws (the
+    cartpole's running constraints never fail alone: `Report.terminal_violations` itself is
+    tested in tests/test_verify.py, where they do).
+    """
+    _, _, data = compared
+    for (method, value, contact), row in zip(paper_settings(SYSTEM), data["rows"], strict=True):
+        plan = load_plan(PLANS / plan_filename(SYSTEM, method, value, contact))
+        ref = verify(plan, SAMPLES, 3, events="terminal")
+        assert row["terminal"] == {"p": ref.probability, "ci": list(ref.ci)}
 
 
 def test_intervals_are_clopper_pearson_and_contain_the_estimates(compared):
@@ -244,7 +254,7 @@ def test_stored_nominal_plan_satisfies_its_own_constraints(name, tol=1e-6):
 
 # The README's replay claims ("Results"), as measured on the stored plans. Paper form: the
 # largest deviation, on which state, and its range over the four Deltas (the README quotes
-# 0.24 rad/s and 0.45 m/s; the dual manipulators' Delta = 0.2 plan deviates 0.37 m/s). The
+# 0.24 rad/s and 0.46 m/s; the dual manipulators' Delta = 0.2 plan deviates 0.37 m/s). The
 # sliding box deviates 2.5e-3 m/s and keeps every constraint. contact="lcp": the largest
 # deviation per system (the README says "to 1e-7"; the dual manipulators' stiff arm contacts
 # leave up to 1.5e-5 m/s, the MIQP's feasibility tolerance through lambda / k).

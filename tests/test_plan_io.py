@@ -17,9 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import sdlcs_jax as sj
-from sdlcs_jax import systems
-from sdlcs_jax._lcs import AffineModel
-from sdlcs_jax._plan import plan_from_inputs
+from sdlcs_jax import AffineModel, plan_from_inputs, systems
 from sdlcs_jax._plan_io import (
     load_plan,
     parse_json,
@@ -135,7 +133,7 @@ def planned():
     sigma_y = "parametric", contact = "lcp", the planner's settings; the benchmark cartpole
     (finite input bounds) and a user's system (one-sided input bound, V != 0, two uncertain
     parameters, a constraint on given steps, Q != 0)."""
-    from sdlcs_jax.plan import plan_miqpcc
+    from sdlcs_jax.planners import plan_miqpcc
 
     system, task = systems.get("cartpole_softwalls", 0.5, u_bound=6.0, sigma_y="parametric")
     cartpole = plan_miqpcc(

@@ -8,87 +8,15 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import DT, SYSTEM, N, U, analytic_moments, task_with, terminal_plan
 from scipy import stats
 
 import sdlcs_jax as sj
-from sdlcs_jax import systems
-from sdlcs_jax._plan import plan_from_inputs
-from sdlcs_jax._probability import clopper_pearson
-from sdlcs_jax._rollout import BLOCK
-from sdlcs_jax._verify import check, trajectories, verify
-
-DT = 0.1
-N = 6
-
-
-def linear_model(p):
-    """Contact-free: q = 10 > 0 always, so lambda = 0; an uncertain constant drift in g."""
-    return sj.lcs(
-        A=[[1.0, DT], [0.0, 0.9]],
-        B=[[0.0], [DT]],
-        C=[[0.0], [0.0]],
-        D=[[0.0, 0.0]],
-        E=[[0.0]],
-        F=[[1.0]],
-        h=[10.0],
-        g=sj._lcs.jnp.stack([p["drift"] * DT, 0.0 * p["drift"]]),
-    )
-
-
-SYSTEM = sj.SDLCS(
-    linear_model,
-    {"drift": 0.0},
-    {"drift": 0.05},
-    W=np.diag([1e-4, 4e-4]),
-    name="linear_test",
-)
-U = np.array([[1.0], [0.5], [0.0], [-0.5], [0.2], [0.0]])
-SIGMA0 = np.diag([1e-3, 2e-4])
-
-
-def analytic_moments():
-    """Exact mean and covariance of x_k, with the drift as a constant augmented state."""
-    A = np.array([[1.0, DT, DT], [0.0, 0.9, 0.0], [0.0, 0.0, 1.0]])
-    B = np.array([0.0, DT, 0.0])
-    m = np.array([0.2, 0.0, 0.0])
-    S = np.zeros((3, 3))
-    S[:2, :2] = SIGMA0
-    S[2, 2] = 0.05**2
-    W = np.zeros((3, 3))
-    W[:2, :2] = np.diag([1e-4, 4e-4])
-    means, covs = [m[:2]], [S[:2, :2]]
-    for k in range(N):
-        m = A @ m + B * U[k, 0]
-        S = A @ S @ A.T + W
-        means.append(m[:2])
-        covs.append(S[:2, :2])
-    return np.array(means), np.array(covs)
-
-
-def task_with(constraints, delta=0.2):
-    return sj.Task(
-        horizon=N,
-        dt=DT,
-        x0=[0.2, 0.0],
-        Sigma0=SIGMA0,
-        Q=np.zeros((2, 2)),
-        R=[[1.0]],
-        constraints=constraints,
-        epsilon=0.01,
-        big_m=100.0,
-        lambda_u=[1.0],
-        delta=delta,
-    )
-
-
-def terminal_plan(p_true, delta=0.2):
-    """A plan whose only constraint, x1_N <= b, fails with probability exactly p_true."""
-    means, covs = analytic_moments()
-    b = means[N, 0] + np.sqrt(covs[N, 0, 0]) * stats.norm.ppf(1 - p_true)
-    task = task_with([sj.upper(0, b, 2, 0.1, "terminal", "x1_N")], delta)
-    return plan_from_inputs(SYSTEM, task, U)
+from sdlcs_jax import check, clopper_pearson, plan_from_inputs, systems, trajectories, verify
+from sdlcs_jax._rollout import BLOCK  # the rollouts' block of random numbers
 
 
 def test_probability_matches_closed_form():
@@ -181,8 +109,8 @@ _DEVICE_SCRIPT = """
 import json, sys
 import jax
 sys.path.insert(0, {tests!r})
-import test_verify as tv
-from sdlcs_jax._verify import verify
+import helpers as tv
+from sdlcs_jax import verify
 r = verify(tv.terminal_plan(0.3), 40_000, seed=21, chunk_size=4096)
 print(json.dumps({{"devices": len(jax.devices()), "violations": r.violations,
                    "per_step": r.per_step.tolist()}}))
@@ -242,7 +170,7 @@ def floor_model(p):
         D=np.eye(2),
         E=np.zeros((2, 1)),
         F=np.eye(2),
-        h=sj._lcs.jnp.stack([p["h1"], p["h2"]]),
+        h=jnp.stack([p["h1"], p["h2"]]),
     )
 
 
@@ -319,7 +247,7 @@ def test_contact_closed_form(b1, replay_violates):
     as y <= 0 instead of y <= epsilon; the channels of mode_agreement_per_channel swapped;
     the terminal step left out of replay_violates; the Wilson interval at another level.
     """
-    from test_intervals import clopper_pearson_reference, wilson_reference
+    from helpers import clopper_pearson_reference, wilson_reference
 
     lo2 = 0.005
     p1, p2, c1, c2 = floor_one_step_truth(b1, lo2)
@@ -358,9 +286,7 @@ class FailsInContact(sj.lcp.AbstractLCPSolver):
         from sdlcs_jax.lcp._solution import RESULTS, code, results_from_codes
 
         sol = sj.lcp.Diagonal().compute(state, q)
-        codes = sj._lcs.jnp.where(
-            q[0] < 0, code(RESULTS.max_steps_reached), code(RESULTS.successful)
-        )
+        codes = jnp.where(q[0] < 0, code(RESULTS.max_steps_reached), code(RESULTS.successful))
         return sj.lcp.Solution(sol.lam, sol.y, results_from_codes(codes), sol.stats)
 
 
@@ -390,6 +316,8 @@ def test_failed_lcps_are_violations_never_dropped():
     assert np.sum(failed.any(axis=1) & ~bad) > 1000
     assert np.sum(failed.all(axis=1)) > 1000
     assert report.failed_solves > report.lcp_failures
+    # both constraints are terminal: the terminal-set count is the count, failures included
+    assert report.terminal_violations == report.violations
 
 
 def test_replay_deviation_reported():
@@ -402,6 +330,8 @@ def test_replay_deviation_reported():
 
 
 def test_terminal_events_ignore_running_constraints():
+    """Catches: events="terminal" counting the running constraints; the same pass's
+    `terminal_violations` counting them, or not being the events="terminal" count."""
     means, covs = analytic_moments()
     running = sj.upper(0, means[2, 0], 2, 0.1, "running", "x1_run")  # violated ~half the time
     b = means[N, 0] + np.sqrt(covs[N, 0, 0]) * stats.norm.ppf(0.95)
@@ -411,6 +341,8 @@ def test_terminal_events_ignore_running_constraints():
     term = verify(plan, 20_000, seed=1, events="terminal")
     assert full.probability > 0.4
     assert abs(term.probability - 0.05) < 4 * np.sqrt(0.05 * 0.95 / 20_000)
+    # the terminal-set count of the all-constraints pass is the events="terminal" count
+    assert full.terminal_violations == term.violations == term.terminal_violations
 
 
 def test_bad_arguments_raise_clear_errors():
@@ -426,12 +358,44 @@ def test_bad_arguments_raise_clear_errors():
 
 
 def test_plans_of_one_system_share_a_compilation():
-    from sdlcs_jax import _verify
-
+    """Plans that differ only in their traced arrays (bounds, inputs, Delta) share one
+    compile: the second `verify` compiles nothing (`Report.compile_s` is 0.0, documented).
+    Catches: the bounds or the plan's inputs in the compile key."""
     verify(terminal_plan(0.1), 1000)
-    before = len(_verify._COMPILED)
-    verify(terminal_plan(0.2, delta=0.3), 1000)
-    assert len(_verify._COMPILED) == before
+    assert verify(terminal_plan(0.2, delta=0.3), 1000).compile_s == 0.0
+
+
+def test_equal_plans_from_two_files_share_one_compile(tmp_path):
+    """Two loads of one plan file rebuild two `AffineModel` objects of equal value: the second
+    `verify` compiles nothing and gives the first's numbers. Catches: the compile cache keyed
+    on the model object (every loaded plan recompiles, about 3 s)."""
+    path = tmp_path / "p.json"
+    sj.save_plan(terminal_plan(0.15), path)
+    a, b = sj.load_plan(path), sj.load_plan(path)
+    assert a.system.model is not b.system.model
+    first, second = verify(a, BLOCK, seed=3), verify(b, BLOCK, seed=3)
+    assert second.compile_s == 0.0
+    assert second.violations == first.violations
+    np.testing.assert_array_equal(second.per_step, first.per_step)
+
+
+def test_plans_of_different_models_never_share_a_compile(tmp_path):
+    """A plan file whose model differs from another's in one entry of A (a constant captured
+    by its `AffineModel`, invisible in the jaxpr's text) compiles its own runner and replays
+    its own dynamics: the planned x was made with the other A, so its replay leaves it.
+
+    Catches: a model fingerprint of the jaxpr's text or shapes alone, or none in the key (the
+    second plan would run on the first's compiled model: compile_s 0, replay on the plan).
+    """
+    path, edited = tmp_path / "p.json", tmp_path / "edited.json"
+    sj.save_plan(terminal_plan(0.12), path)
+    data = json.loads(path.read_text())
+    data["system"]["matrices"]["A"][1][1] = 0.95  # 0.9 in the model that made the plan
+    edited.write_text(json.dumps(data))
+    assert verify(sj.load_plan(path), BLOCK).replay_max_dev < 1e-12
+    other = verify(sj.load_plan(edited), BLOCK)
+    assert other.compile_s > 0.0
+    assert other.replay_max_dev > 1e-3
 
 
 STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
@@ -450,13 +414,12 @@ def rollout_draws(plan, samples, seed):
     """The verifier's own draws of its first `samples` samples, in physical units: parameters,
     x0, w (S, N, nx) and v (S, N, nc); the factors checked against the covariances here."""
     from sdlcs_jax import _rollout
-    from sdlcs_jax._verify import sample_key
 
     system, task = plan.system, plan.task
     spec = _rollout.make_spec(system, task, "all")
     for L, cov in ((spec.L0, task.Sigma0), (spec.Lw, system.W), (spec.Lv, system.V)):
         np.testing.assert_allclose(L @ L.T, np.asarray(cov), rtol=1e-12, atol=1e-300)
-    key = sample_key(plan, seed)  # the verifier's key of this plan's samples
+    key = sj.sample_key(plan, seed)  # the verifier's key of this plan's samples
     draw = jax.jit(lambda b: _rollout._draw(spec, key, b))
     parts = [draw(b) for b in range(-(-samples // BLOCK))]
     theta, e0, w, v = (np.concatenate([np.asarray(p[i]) for p in parts], axis=-1) for i in range(4))
@@ -508,6 +471,45 @@ def test_benchmark_agrees_with_numpy_reference_sample_by_sample(name):
     # test_trajectories_are_the_verified_samples)
     p = ref_violated.mean()
     assert 0.05 < p < 0.95, p  # well inside (0, 1): the comparison sees both verdicts
+
+
+# Per benchmark, a paper-form MIQPCC plan (whose replay leaves the plan and violates) and a
+# contact="lcp" one (whose replay follows it and keeps every constraint).
+REPLAY_PLANS = {
+    "cartpole_softwalls": (
+        "cartpole_softwalls_miqpcc_d0.1.json",
+        CROSS_CHECK_PLANS["cartpole_softwalls"],
+    ),
+    "sliding_box": ("sliding_box_nominal.json", "sliding_box_miqpcc_lcp_d0.5.json"),
+    "dual_manipulators": (
+        "dual_manipulators_miqpcc_d0.3.json",
+        CROSS_CHECK_PLANS["dual_manipulators"],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", systems.names())
+def test_replay_is_the_reference_simulators(name):
+    """`verify`'s noise-free replay (its own JAX rollout at the nominal parameters) against
+    the numpy reference simulator (`simulate`: numpy Lemke, one step at a time): the
+    per-state deviation from the plan to 1e-9 and the replay's verdict, on plans whose
+    replays violate and plans whose replays do not.
+
+    Catches: a replay with the parameter spread or any noise left in, a replay from x0 = 0
+    or with its terminal step's violations dropped.
+    """
+    verdicts = []
+    for file in REPLAY_PLANS[name]:
+        plan = sj.load_plan(STORED / file)
+        report = verify(plan, BLOCK)
+        ref = sj.simulate(plan.system, plan.task.x0, plan.u)
+        dev = np.abs(ref.x - np.asarray(plan.x)).max(axis=0)
+        np.testing.assert_allclose(report.replay_dev, dev, rtol=0, atol=1e-9)
+        G, b, _, active = plan.task.constraint_arrays()
+        assert ref.ok
+        verdicts.append(bool(np.any((ref.x @ G.T > b).T & active)))
+        assert report.replay_violates is verdicts[-1]
+    assert verdicts == [True, False]
 
 
 def test_numpy_verifier_matches_closed_form():
@@ -611,7 +613,7 @@ def test_chunks_in_flight_do_not_change_the_counts():
 def test_unpromised_plans_have_no_planned_delta():
     from pathlib import Path
 
-    from sdlcs_jax._verify import NO_DELTA, planned_delta
+    from sdlcs_jax import NO_DELTA, planned_delta
 
     stored = Path(__file__).resolve().parents[1] / "verify" / "plans"
     erm = sj.load_plan(stored / "sliding_box_erm_b1000.json")

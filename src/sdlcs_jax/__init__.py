@@ -7,6 +7,7 @@ import jax as _jax
 
 _jax.config.update("jax_enable_x64", True)
 
+from . import contact as contact  # noqa: E402
 from . import lcp as lcp  # noqa: E402
 from . import paper as paper  # noqa: E402
 from . import planners as planners  # noqa: E402

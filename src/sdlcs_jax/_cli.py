@@ -105,6 +105,23 @@ _samples = _integer("a positive integer", 1, MAX_SAMPLES)
 _seed = _integer("a non-negative integer", 0, MAX_SEED)
 
 
+def _contact_model(text: str):
+    from .contact import parse
+
+    try:
+        return parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("contact_model: ")) from None
+
+
+_CONTACT_MODEL_HELP = (
+    "how the simulated system resolves contact: exact (default: the exact LCP, the paper's "
+    "model and the verdict CI checks), margin:M (contact acts within M of the surface; "
+    "margin:M1,M2,... one per channel) or regularised:CFM (constraint-force mixing, F + CFM "
+    "I), as physics engines do; a sensitivity study, not the planner's --contact form"
+)
+
+
 def _horizon(text: str) -> int:
     from ._task import MAX_HORIZON
 
@@ -219,7 +236,14 @@ def _parser() -> argparse.ArgumentParser:
         "--report",
         default=None,
         metavar="DIR",
-        help="also write the HTML report of `sdlcs report` to DIR",
+        help="also write the HTML report of `sdlcs report` to DIR (exact contact model only)",
+    )
+    ve.add_argument(
+        "--contact-model",
+        type=_contact_model,
+        default=None,
+        metavar="MODEL",
+        help=_CONTACT_MODEL_HELP,
     )
     ve.add_argument("--quiet", action="store_true", help="no progress bars")
 
@@ -298,6 +322,13 @@ def _parser() -> argparse.ArgumentParser:
     co.add_argument("--plans", default=None, help="directory of stored plans to reuse")
     co.add_argument("--time-limit", type=_seconds, default=60.0, help="per MIQP solve [s]")
     co.add_argument("--out", default=".", help="directory for <system>.md and <system>.json")
+    co.add_argument(
+        "--contact-model",
+        type=_contact_model,
+        default=None,
+        metavar="MODEL",
+        help=_CONTACT_MODEL_HELP,
+    )
     co.add_argument("--quiet", action="store_true", help="no progress bars")
 
     add("systems", "list the benchmark systems", "List the benchmarks and their chosen values.")
@@ -531,9 +562,21 @@ def _cmd_verify(args) -> int:
     from . import __version__
     from ._plan_io import REPORT_FORMAT, write_json_atomic
     from ._verify import FAIL, INCONCLUSIVE, verify
+    from .contact import parse
 
     files = _collect_plans(args.paths)
     plans = _load_all(files)  # everything validated before any work or output
+    model = parse(args.contact_model)
+    for path, plan in zip(files, plans, strict=True):
+        try:
+            model.validate(plan.system.nc, f"--contact-model {model.name}")
+        except ValueError as exc:
+            raise UsageError(f"{path}: {exc}") from None
+    if args.report and not model.is_exact:
+        raise UsageError(
+            f"--report: the HTML report shows the exact contact model; drop --report or "
+            f"--contact-model {model.name}"
+        )
     keep = _report_ready(args.report, args.samples) if args.report else {}
     rows, records, reports = [], [], []
     for path, plan in zip(files, plans, strict=True):
@@ -545,16 +588,23 @@ def _cmd_verify(args) -> int:
             events=args.events,
             count_solutions=args.count_solutions,
             progress=_progress(args),
+            contact_model=model,
             **keep,
         )
-        rows.append(_verify_row(path, plan, report))
+        row = _verify_row(path, plan, report)
+        rows.append(row if model.is_exact else [*row, report.contact_model])
         records.append(_result_record(path, plan, report, args.seed))
         reports.append(report)
-    print(_table(rows, _VERIFY_HEADER))
+    print(_table(rows, _VERIFY_HEADER if model.is_exact else [*_VERIFY_HEADER, "contact"]))
     print(
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
+    if not model.is_exact:
+        print(
+            f"Contact model {model.name}: not the exact LCP the plans are judged on (a "
+            "sensitivity study of the simulator; the verdicts CI checks use contact model exact)."
+        )
     if any(r["delta"] is None for r in records):
         print(
             "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "
@@ -571,6 +621,7 @@ def _cmd_verify(args) -> int:
                 "seed": args.seed,
                 "confidence": args.confidence,
                 "events": args.events,
+                "contact_model": model.name,
                 "results": records,
             },
         )
@@ -717,6 +768,11 @@ def _cmd_compare(args) -> int:
 
     if args.system not in systems.names():
         raise UsageError(f"unknown system {args.system!r}; expected one of {systems.names()}")
+    if args.contact_model is not None:
+        try:
+            args.contact_model.validate(systems.get(args.system)[0].nc, "--contact-model")
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     md, _ = compare(
         args.system,
         samples=args.samples,
@@ -725,6 +781,7 @@ def _cmd_compare(args) -> int:
         out_dir=args.out,
         time_limit=args.time_limit,
         progress=_progress(args),
+        contact_model=args.contact_model,
     )
     print(md)
     return 0

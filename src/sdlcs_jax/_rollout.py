@@ -37,6 +37,7 @@ from ._normal import normal
 from ._options import EVENTS, check_choice
 from ._task import Task
 from ._types import Array
+from .contact import AbstractContactModel, Exact
 
 #: Samples per random-number block (part of the meaning of a seed; do not change lightly).
 BLOCK = 1024
@@ -64,6 +65,7 @@ class RolloutSpec:
     events: np.ndarray  # (L,) bool: which constraints count towards a violation
     epsilon: float
     solver: lcp.AbstractLCPSolver
+    contact: AbstractContactModel = dataclasses.field(default_factory=Exact)  # `sdlcs_jax.contact`
 
     @property
     def normals_per_sample(self) -> int:
@@ -120,7 +122,13 @@ def select_solver(F0: np.ndarray, varying: tuple, *, count: bool = True):
 
 
 def make_spec(
-    system: SDLCS, task: Task, events: str, solver=None, *, count: bool = True
+    system: SDLCS,
+    task: Task,
+    events: str,
+    solver=None,
+    *,
+    count: bool = True,
+    contact: AbstractContactModel | None = None,
 ) -> RolloutSpec:
     """The static description of the rollouts (see the module docstring).
 
@@ -133,8 +141,10 @@ def make_spec(
     const = system.nominal.as_dict()
     G, _, _, active = task.constraint_arrays()
     event_mask = np.ones(G.shape[0], dtype=bool) if events == "all" else task.terminal_mask()
-    if solver is None:
-        solver = select_solver(const["F"], varying["F"], count=count)
+    contact = Exact() if contact is None else contact
+    contact.validate(system.nc)
+    if solver is None:  # chosen for the matrix the contact model's LCP has
+        solver = select_solver(np.asarray(contact.matrix(const["F"])), varying["F"], count=count)
     names = system.uncertain
     return RolloutSpec(
         nx=system.nx,
@@ -155,6 +165,7 @@ def make_spec(
         events=event_mask,
         epsilon=task.epsilon,
         solver=solver,
+        contact=contact,
     )
 
 
@@ -278,7 +289,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     g = _vector(spec, mats, "g", ones)
     # F is fixed per sample over the horizon: its solver work (factorisations, minors) is
     # done once per block, outside the scan.
-    lcp_state = spec.solver.init(_lcp_matrix(spec, mats))
+    lcp_state = spec.contact.init(spec.solver, _lcp_matrix(spec, mats))
     lane = block * lanes + jnp.arange(lanes)
     valid = lane < n_total
     L = spec.G.shape[0]
@@ -302,7 +313,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
             q.append(qi)
         if spec.Lv.shape[1]:
             q = [_add(a, b) for a, b in zip(q, _dense_const(spec.Lv, list(vk)), strict=True)]
-        sol = spec.solver.compute(lcp_state, jnp.stack(q))
+        sol = spec.contact.compute(spec.solver, lcp_state, jnp.stack(q))  # y: the gap
         lam = [sol.lam[i] for i in range(spec.nc)]
         Ax = _matvec(spec, mats, "A", xk)
         Bu = _matvec(spec, mats, "B", [uk[j] for j in range(spec.nu)]) if spec.nu else []

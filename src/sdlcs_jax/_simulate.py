@@ -32,6 +32,7 @@ def simulate(
     w=None,
     v=None,
     epsilon: float = 0.0,
+    contact_model=None,
 ) -> Trajectory:
     """Roll the system forward from `x0` under inputs `u` (N x nu), one exact LCP per step.
 
@@ -41,8 +42,15 @@ def simulate(
         u: inputs u_0..u_{N-1}.
         w, v: optional additive noise sequences (N x nx, N x nc).
         epsilon: the contact-mode threshold of `contact_modes`.
+        contact_model: how contact is resolved (`sdlcs_jax.contact`; default exact); `y` is
+            the physical gap.
     """
+    from .contact import parse
+
+    model = parse(contact_model)
+    model.validate(system.nc, "simulate: contact_model")
     m = system.matrices(params).as_dict()
+    F = np.asarray(model.matrix(m["F"]))
     u = np.atleast_2d(np.asarray(u, dtype=np.float64))
     if u.shape[1] != system.nu and u.shape[0] == system.nu:
         u = u.T
@@ -58,7 +66,8 @@ def simulate(
     ok = True
     for k in range(N):
         q = m["D"] @ x[k] + m["E"] @ u[k] + m["h"] + v[k]
-        lam[k], y[k], status, _ = lemke(m["F"], q)
+        lam[k], yk, status, _ = lemke(F, np.asarray(model.shift(q)))
+        y[k] = model.gap(yk, lam[k])
         ok &= status == SUCCESS
         x[k + 1] = m["A"] @ x[k] + m["B"] @ u[k] + m["C"] @ lam[k] + m["g"] + w[k]
     return Trajectory(x, lam, y, contact_modes(y, epsilon), bool(ok))

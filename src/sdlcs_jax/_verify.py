@@ -27,6 +27,8 @@ from ._plan import Plan
 from ._probability import clopper_pearson, wilson
 from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
 from ._simulate import simulate
+from .contact import AbstractContactModel
+from .contact import parse as parse_contact_model
 
 #: The verdict of a report whose plan promises no Delta.
 NO_DELTA = "NO_DELTA"
@@ -96,6 +98,7 @@ class Report:
     rollouts_per_s: float
     trajectories: np.ndarray | None = None  # (keep, N+1, nx)
     bands: dict[float, tuple[np.ndarray, np.ndarray]] | None = None
+    contact_model: str = "exact"  # the simulator's contact model (`sdlcs_jax.contact`)
 
     @property
     def verdict(self) -> str:
@@ -140,6 +143,7 @@ class Report:
             "wall_s": self.wall_s,
             "compile_s": self.compile_s,
             "rollouts_per_s": self.rollouts_per_s,
+            "contact_model": self.contact_model,
         }
 
 
@@ -211,7 +215,7 @@ def sample_key(plan: Plan, seed: int):
     return jax.random.fold_in(jax.random.key(int(seed)), int(digest[:8], 16))
 
 
-def _structure_key(plan: Plan, events: str, solver, count: bool) -> tuple:
+def _structure_key(plan: Plan, events: str, solver, count: bool, contact=None) -> tuple:
     s, t = plan.system, plan.task
     G, _, _, active = t.constraint_arrays()
     return (
@@ -224,16 +228,24 @@ def _structure_key(plan: Plan, events: str, solver, count: bool) -> tuple:
         events,
         repr(solver),
         count,
+        repr(contact),
     )
 
 
 def _compiled(
-    plan: Plan, events: str, solver, count: bool, blocks_per_device: int
+    plan: Plan,
+    events: str,
+    solver,
+    count: bool,
+    blocks_per_device: int,
+    contact: AbstractContactModel | None = None,
 ) -> _CompiledRunner:
     """Spec, replay and chunk runner for this plan's structure (cached across plans)."""
-    key = _structure_key(plan, events, solver, count) + (blocks_per_device,)
+    key = _structure_key(plan, events, solver, count, contact) + (blocks_per_device,)
     if key not in _COMPILED:
-        spec = _rollout.make_spec(plan.system, plan.task, events, solver, count=count)
+        spec = _rollout.make_spec(
+            plan.system, plan.task, events, solver, count=count, contact=contact
+        )
         run, blocks = _rollout.chunk_counter(spec, blocks_per_device)
         _COMPILED[key] = _CompiledRunner(spec, run, blocks)
     return _COMPILED[key]
@@ -289,8 +301,11 @@ class _Runner:
     do not depend on the lookahead; a stopped sequential check discards the chunks in flight.
     """
 
-    def __init__(self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1):
-        self.entry = _compiled(plan, events, solver, count, _blocks_per_device(chunk_size))
+    def __init__(
+        self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1, contact=None
+    ):
+        bpd = _blocks_per_device(chunk_size)
+        self.entry = _compiled(plan, events, solver, count, bpd, contact)
         self.spec = self.entry.spec
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
         self.key = sample_key(plan, seed)
@@ -351,6 +366,7 @@ def verify(
     keep: int = 0,
     band_levels: tuple[float, ...] = (0.99, 0.999),
     progress: bool | None = None,
+    contact_model: str | AbstractContactModel | None = None,
 ) -> Report:
     r"""Estimate the probability that `plan` violates its task when the real system runs it.
 
@@ -370,13 +386,22 @@ def verify(
         keep: keep the first `keep` sampled trajectories (and quantile bands over them).
         band_levels: central probability mass of each band, e.g. 0.99 -> 0.5 % .. 99.5 %.
         progress: show a progress bar (default: when stderr is a terminal).
+        contact_model: how the simulated system resolves contact: "exact" (default, the
+            paper's exact LCP; the verdict CI checks), "margin:M" (contact within M of the
+            surface) or "regularised:CFM" (F + CFM I), or a model object (`Exact`,
+            `Margin`, `Regularised`). The samples are the same under every model (common
+            random numbers); the noise-free replay uses the model too.
 
     Returns:
-        A `Report`.
+        A `Report` (its `contact_model` names the model).
     """
     _validate(samples, confidence, events)
+    contact = parse_contact_model(contact_model)
+    contact.validate(plan.system.nc, "verify: contact_model")
     t0 = time.perf_counter()
-    runner = _Runner(plan, seed, events, solver, chunk_size, (samples,), count_solutions)
+    runner = _Runner(
+        plan, seed, events, solver, chunk_size, (samples,), count_solutions, contact=contact
+    )
     spec = runner.spec
     bar = _Progress(samples, f"verify {plan.system.name}", progress)
     while runner.done < samples:
@@ -393,7 +418,7 @@ def verify(
     # blocks past the last sample are skipped).
     rate = n / max(runner.sampling_s, 1e-9)
 
-    replay_violates, X = _replay(plan, spec.events)
+    replay_violates, X = _replay(plan, spec.events, contact)
     dev = np.max(np.abs(X - np.asarray(plan.x)), axis=0)
     trajectories, bands = (None, None)
     if keep:
@@ -443,13 +468,17 @@ def verify(
         rollouts_per_s=float(rate),
         trajectories=trajectories,
         bands=bands,
+        contact_model=contact.name,
     )
 
 
-def _replay(plan: Plan, events: np.ndarray) -> tuple[bool, np.ndarray]:
-    """The noise-free replay at the nominal parameters (reference simulator, exact LCP):
-    whether it violates a counted constraint (or an LCP fails), and its states (N+1, nx)."""
-    traj = simulate(plan.system, plan.task.x0, plan.u, epsilon=plan.task.epsilon)
+def _replay(plan: Plan, events: np.ndarray, contact=None) -> tuple[bool, np.ndarray]:
+    """The noise-free replay at the nominal parameters (reference simulator, the contact
+    model's LCP, exact by default): whether it violates a counted constraint (or an LCP
+    fails), and its states (N+1, nx)."""
+    traj = simulate(
+        plan.system, plan.task.x0, plan.u, epsilon=plan.task.epsilon, contact_model=contact
+    )
     G, b, _, active = plan.task.constraint_arrays()
     bad = ~(traj.x @ G.T <= b).T & active  # (L, N+1); NaN counts as a violation
     return bool(np.any(bad[events]) or not traj.ok), traj.x
@@ -466,15 +495,25 @@ def _collect(spec, runner, keep: int) -> np.ndarray:
     return np.concatenate(out)[:keep]
 
 
-def trajectories(plan: Plan, samples: int = 1000, seed: int = 0, *, solver=None) -> dict:
-    """The first `samples` Monte Carlo trajectories of `verify(plan, seed=seed)`.
+def trajectories(
+    plan: Plan,
+    samples: int = 1000,
+    seed: int = 0,
+    *,
+    solver=None,
+    contact_model: str | AbstractContactModel | None = None,
+) -> dict:
+    """The first `samples` Monte Carlo trajectories of `verify(plan, seed=seed)` (under
+    `contact_model`, as for `verify`; `y` is the physical gap).
 
     Returns:
         dict with `x` (S, N+1, nx), `lam` (S, N, nc), `y` (S, N, nc), `violated` (S,) for
         `events="all"`.
     """
     _validate(samples, 0.5, "all")
-    runner = _Runner(plan, seed, "all", solver, None, (samples,))
+    contact = parse_contact_model(contact_model)
+    contact.validate(plan.system.nc, "trajectories: contact_model")
+    runner = _Runner(plan, seed, "all", solver, None, (samples,), contact=contact)
     parts: dict[str, list] = {"x": [], "lam": [], "y": [], "violated": []}
     block = 0
     while sum(p.shape[0] for p in parts["x"]) < samples:

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from .._plan_io import load_plan, write_json_atomic, write_text_atomic
 from .._verify import verify
+from ..contact import AbstractContactModel
+from ..contact import parse as parse_contact_model
 from ._plans import make_paper_plan
 from ._tables import PAPER_RESULTS, paper_settings, plan_filename
 
@@ -29,6 +31,7 @@ def compare(
     out_dir: str | Path | None = None,
     time_limit: float | None = 60.0,
     progress=None,
+    contact_model: str | AbstractContactModel | None = None,
 ) -> tuple[str, dict]:
     """Plan (or load) every method, verify each, and return (Markdown, JSON-able dict).
 
@@ -37,8 +40,10 @@ def compare(
     Delta_z = 0.5. Stored plans in `plans_dir` named by `plan_filename` are reused; missing
     ones are planned. Every plan is verified twice with the same draws: on all constraints and
     on the terminal set alone (the paper judges its baselines by the terminal set). Rows of
-    the nominal plan have `setting` and `value` None.
+    the nominal plan have `setting` and `value` None. `contact_model` is the verifier's
+    (default exact; see `sdlcs_jax.verify`): the table's title and the JSON name it.
     """
+    model = parse_contact_model(contact_model)
     rows = []
     paper = PAPER_RESULTS[system_name]
     for method, value, contact in paper_settings(system_name):
@@ -50,8 +55,10 @@ def compare(
             plan = make_paper_plan(
                 system_name, method, value, time_limit=time_limit, contact=contact
             )
-        full = verify(plan, samples, seed, progress=progress)
-        term = verify(plan, samples, seed, events="terminal", progress=progress)
+        full = verify(plan, samples, seed, progress=progress, contact_model=model)
+        term = verify(
+            plan, samples, seed, events="terminal", progress=progress, contact_model=model
+        )
         rows.append(
             {
                 "method": method if contact == "paper" else f"{method} (contact=lcp)",
@@ -71,7 +78,13 @@ def compare(
                 ),
             }
         )
-    data = {"system": system_name, "samples": samples, "seed": seed, "rows": rows}
+    data = {
+        "system": system_name,
+        "samples": samples,
+        "seed": seed,
+        "contact_model": model.name,
+        "rows": rows,
+    }
     md = _markdown(data)
     if out_dir is not None:
         out = Path(out_dir)
@@ -82,9 +95,12 @@ def compare(
 
 
 def _markdown(data: dict) -> str:
+    model = data.get("contact_model", "exact")
     lines = [
         f"### {data['system']}: obtained violation probability "
-        f"({data['samples']:,} samples, seed {data['seed']}, 95 % Clopper-Pearson)",
+        f"({data['samples']:,} samples, seed {data['seed']}, 95 % Clopper-Pearson"
+        + ("" if model == "exact" else f"; contact model {model}, not the exact LCP")
+        + ")",
         "",
         "| method | setting | plan status | all constraints | terminal set | paper (1000) |",
         "|---|---|---|---|---|---|",

@@ -17,9 +17,10 @@ Values the paper does not state, chosen here:
   in between: feasible at 0.5, 0.2, 0.1 and 0.02 with margin, saturated at $u_0 = -3$ for all
   four. (The planner's `contact="lcp"` form, which keeps $\bar y = 0$ in contact, needs
   more authority: infeasible at 4 N, feasible from about 6 N; pass `u_bound=6.0` for it.)
-* $\lambda_u = 10$ on both walls: the paper's $\lambda_u = M = 100$ makes the contact mode
-  infeasible by Lemma 1 ($\psi = 10^{-5}\cdot 100 = 10^{-3} > \epsilon / (2\zeta)$) and the
-  cart starts touching wall 2, so the paper's setting has no solution; 10 keeps
+* $\lambda_u = 10$ on both walls: the paper states $M = 100$ and a bound $\lambda_u$ without
+  its value; $\lambda_u = M = 100$ makes the contact mode infeasible by Lemma 1
+  ($\psi = 10^{-5}\cdot 100 = 10^{-3} > \epsilon / (2\zeta)$) and the cart starts touching
+  wall 2, so that choice has no solution; 10 keeps
   $2\zeta\psi < \epsilon$ at every Delta of the paper.
 """
 

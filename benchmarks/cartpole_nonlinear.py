@@ -41,12 +41,14 @@ def main() -> None:
         events = "terminal" if plan.method in ("erm", "ccc") else "all"
         lin = sj.verify(plan, samples, args.seed, events=events, progress=False)
         non = cn.verify(plan, samples, args.seed, events=events)
+        cont = cn.verify(plan, samples, args.seed, events=events, physics="linear")
         rows.append(
             {
                 "plan": f.name,
                 "events": events,
                 "delta": sj._verify.planned_delta(plan),
                 "linear_lcp": {"p": lin.probability, "ci": list(lin.ci)},
+                "continuous_linear": {"p": cont.probability, "ci": list(cont.ci)},
                 "nonlinear": {
                     "p": non.probability,
                     "ci": list(non.ci),
@@ -55,8 +57,8 @@ def main() -> None:
             }
         )
         print(
-            f"{f.name:45s} {events:8s} linear {lin.probability:.4f}  "
-            f"nonlinear {non.probability:.4f}",
+            f"{f.name:45s} {events:8s} LCS {lin.probability:.4f}  "
+            f"continuous linear {cont.probability:.4f}  nonlinear {non.probability:.4f}",
             flush=True,
         )
     # RK4 convergence: the states of one plan's first samples at 10, 20, 40 and 80 substeps

@@ -149,6 +149,16 @@ sj.save_plan(plans["lcp", 0.1], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "0
 _numbers = dict(samples=SAMPLES, violations=reports["lcp", 0.1].violations,
                 replay_dev=reports["lcp", 0.1].replay_max_dev)
 """,
+    "06_why_the_numbers_differ": """\
+import os as _os
+
+_live = next(
+    c for c in cart if c["form"] == "lcp" and c["u_bound"] == 6.0 and c["lambda_u"] == 10.0
+)
+sj.save_plan(_live["plan"], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "06.json"))
+_numbers = dict(samples=SAMPLES, margins=MARGINS, margin_p=margin[0.1], live_p=_live["p"],
+                dual=[dict(status=d["status"], left=d["left"]) for d in dual])
+""",
 }
 
 
@@ -197,6 +207,18 @@ def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
         check_plan_by_hand(plan)  # the planned block-wall plan, re-derived constraint by constraint
         assert got["violations"] == sj.verify(plan, got["samples"], seed=0).violations
         assert got["replay_dev"] < 1e-6  # contact="lcp" follows its plan
+    elif stem == "06_why_the_numbers_differ":
+        # the live lcp-form cartpole re-plan at the stored plan's settings is the stored plan,
+        # and the contact-margin numbers are verify's on the stored paper-form plan
+        stored = sj.load_plan(plans / "cartpole_softwalls_miqpcc_lcp_d0.1.json")
+        live = sj.load_plan(probe_dir / "06.json")
+        assert live.objective == pytest.approx(stored.objective, rel=2e-4)
+        assert got["live_p"] == sj.verify(live, got["samples"], seed=0).probability
+        paper = sj.load_plan(plans / "cartpole_softwalls_miqpcc_d0.1.json")
+        for m, p in zip(got["margins"], got["margin_p"], strict=True):
+            assert p == sj.verify(paper, got["samples"], contact_model=f"margin:{m:g}").probability
+        assert got["margin_p"][0] == 1.0 and got["margin_p"][-1] < 0.2  # exact: 1; 1.5 mm: ~0.07
+        assert all(d["status"] in ("optimal", "time_limit") for d in got["dual"])
     else:
         raise AssertionError(f"no numbers checked for {stem}")
 

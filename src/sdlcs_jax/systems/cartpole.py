@@ -115,7 +115,11 @@ CARTPOLE = register(
                 "paper: bounded and active at first; feasible from 2.5 N at every paper Delta, "
                 "active at k = 0 for every paper Delta up to ~3.9 N; 3 N is in between",
             ),
-            "lambda_u": (10.0, "paper's 100 = M makes contact infeasible by Lemma 1"),
+            "lambda_u": (
+                10.0,
+                "the paper states M = 100, not lambda_u; lambda_u = M = 100 makes contact "
+                "infeasible by Lemma 1",
+            ),
         },
         table=1,
         summary="cartpole between two soft walls; F positive diagonal (unique LCP)",

@@ -47,11 +47,22 @@ from .._probability import clopper_pearson
 SUBSTEPS = 40
 
 
-def acceleration(x, u, f, params):
-    r"""$(\ddot p_c, \ddot\theta)$ of the nonlinear cart-pole (arrays broadcast elementwise)."""
+#: The physics `verify` can integrate: the nonlinear cart-pole, or its linearisation about the
+#: upright pole (the benchmark's continuous-time A_c, B_c, C_c, with the same spring walls on
+#: the linearised tip) integrated the same way: the difference between "linear" and the
+#: verifier's LCS is the time discretisation alone, between "nonlinear" and "linear" the
+#: nonlinearity alone.
+PHYSICS = ("nonlinear", "linear")
+
+
+def acceleration(x, u, f, params, physics: str = "nonlinear"):
+    r"""$(\ddot p_c, \ddot\theta)$ of the cart-pole (arrays broadcast elementwise)."""
     g, mp, mc, l = params["g"], params["mp"], params["mc"], params["l"]
     phi, dphi = -x[1], -x[3]
-    c, s = jnp.cos(phi), jnp.sin(phi)
+    if physics == "linear":  # cos = 1, sin = phi, no centripetal term
+        c, s, dphi = jnp.ones_like(phi), phi, jnp.zeros_like(dphi)
+    else:
+        c, s = jnp.cos(phi), jnp.sin(phi)
     m11, m12, m22 = mc + mp, mp * l * c, mp * l * l
     r1 = u + f + mp * l * dphi * dphi * s
     r2 = mp * g * l * s + f * l * c
@@ -61,22 +72,22 @@ def acceleration(x, u, f, params):
     return ddx, -ddphi
 
 
-def wall_forces(x, v, params):
+def wall_forces(x, v, params, physics: str = "nonlinear"):
     """The spring walls' forces on the pole tip: (lambda_1, lambda_2)."""
-    tip = x[0] - params["l"] * jnp.sin(x[1])
+    tip = x[0] - params["l"] * (x[1] if physics == "linear" else jnp.sin(x[1]))
     d = params["d"]
     lam1 = jnp.maximum(0.0, tip - d - v[0]) / params["inv_k1"]
     lam2 = jnp.maximum(0.0, -d - tip - v[1]) / params["inv_k2"]
     return lam1, lam2
 
 
-def _rhs(x, u, v, params):
-    lam1, lam2 = wall_forces(x, v, params)
-    ddx, ddth = acceleration(x, u, lam2 - lam1, params)
+def _rhs(x, u, v, params, physics):
+    lam1, lam2 = wall_forces(x, v, params, physics)
+    ddx, ddth = acceleration(x, u, lam2 - lam1, params, physics)
     return jnp.stack([x[2], x[3], ddx, ddth])
 
 
-def step(x, u, v, params, dt: float, substeps: int = SUBSTEPS):
+def step(x, u, v, params, dt: float, substeps: int = SUBSTEPS, physics: str = "nonlinear"):
     """One dt of the plan: input `u` and contact noise `v` held, `substeps` RK4 steps.
 
     `x` is (4, *batch); `u` a scalar or (*batch); parameters scalars or (*batch).
@@ -84,16 +95,18 @@ def step(x, u, v, params, dt: float, substeps: int = SUBSTEPS):
     h = dt / substeps
 
     def rk4(_, x):
-        k1 = _rhs(x, u, v, params)
-        k2 = _rhs(x + 0.5 * h * k1, u, v, params)
-        k3 = _rhs(x + 0.5 * h * k2, u, v, params)
-        k4 = _rhs(x + h * k3, u, v, params)
+        k1 = _rhs(x, u, v, params, physics)
+        k2 = _rhs(x + 0.5 * h * k1, u, v, params, physics)
+        k3 = _rhs(x + 0.5 * h * k2, u, v, params, physics)
+        k4 = _rhs(x + h * k3, u, v, params, physics)
         return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     return jax.lax.fori_loop(0, substeps, rk4, x)
 
 
-def simulate(x0, u, params, w=None, v=None, *, dt: float, substeps: int = SUBSTEPS):
+def simulate(
+    x0, u, params, w=None, v=None, *, dt: float, substeps: int = SUBSTEPS, physics="nonlinear"
+):
     """States (N+1, 4, *batch) from `x0` (4, *batch) under inputs `u` (N,) held over dt;
     `w` (N, 4, *batch) is added after each dt, `v` (N, 2, *batch) shifts the walls."""
     x0 = jnp.asarray(x0, dtype=jnp.float64)
@@ -104,7 +117,7 @@ def simulate(x0, u, params, w=None, v=None, *, dt: float, substeps: int = SUBSTE
 
     def one(x, inp):
         uk, wk, vk = inp
-        x_next = step(x, uk, vk, params, dt, substeps) + wk
+        x_next = step(x, uk, vk, params, dt, substeps, physics) + wk
         return x_next, x_next
 
     _, xs = jax.lax.scan(one, x0, (u, w, v))
@@ -122,10 +135,11 @@ class NonlinearResult:
     confidence: float
     per_constraint: dict[str, float]
     substeps: int
+    physics: str
 
 
-@partial(jax.jit, static_argnums=(0, 4))
-def _block(spec, key, block, dyn, substeps, fixed, dt):
+@partial(jax.jit, static_argnums=(0, 4, 7))
+def _block(spec, key, block, dyn, substeps, fixed, dt, physics):
     theta_n, e0, w_n, v_n = _rollout._draw(spec, key, block)
     lanes = theta_n.shape[-1]
     params = dict(fixed)
@@ -136,7 +150,7 @@ def _block(spec, key, block, dyn, substeps, fixed, dt):
         x0 = x0 + jnp.asarray(spec.L0) @ e0
     w = jnp.einsum("ir,krs->kis", jnp.asarray(spec.Lw), w_n) if spec.Lw.shape[1] else None
     v = jnp.einsum("ir,krs->kis", jnp.asarray(spec.Lv), v_n) if spec.Lv.shape[1] else None
-    X = simulate(x0, dyn["u"][:, 0], params, w, v, dt=dt, substeps=substeps)  # (N+1, 4, S)
+    X = simulate(x0, dyn["u"][:, 0], params, w, v, dt=dt, substeps=substeps, physics=physics)
     G = jnp.asarray(spec.G)
     bad = ~(jnp.einsum("li,kis->kls", G, X) <= dyn["b"][None, :, None])
     bad = bad & jnp.asarray(spec.active.T)[:, :, None]  # (N+1, L, S)
@@ -160,9 +174,14 @@ def verify(
     substeps: int = SUBSTEPS,
     confidence: float = 0.95,
     events: str = "all",
+    physics: str = "nonlinear",
 ) -> NonlinearResult:
-    """Obtained violation probability of a cart-pole plan on the nonlinear physics, with the
-    verifier's samples for (plan, seed); see the module docstring."""
+    """Obtained violation probability of a cart-pole plan on the continuous-time physics
+    (`physics`: "nonlinear", or "linear" to isolate the time discretisation; see `PHYSICS`),
+    with the verifier's samples for (plan, seed); see the module docstring."""
+    from .._options import check_choice
+
+    check_choice("physics", physics, PHYSICS)
     from .._verify import sample_key
 
     if plan.system.name != "cartpole_softwalls":
@@ -179,7 +198,7 @@ def verify(
     blocks = -(-samples // _rollout.BLOCK)
     joint, per = [], []
     for b in range(blocks):
-        j, a, _ = _block(spec, key, b, dyn, int(substeps), fixed, float(plan.task.dt))
+        j, a, _ = _block(spec, key, b, dyn, int(substeps), fixed, float(plan.task.dt), physics)
         joint.append(np.asarray(j))
         per.append(np.asarray(a))
     bad = np.concatenate(joint)[:samples]
@@ -197,10 +216,13 @@ def verify(
             if spec.events[i]
         },
         substeps=int(substeps),
+        physics=physics,
     )
 
 
-def states(plan: Plan, samples: int, seed: int = 0, *, substeps: int = SUBSTEPS) -> np.ndarray:
+def states(
+    plan: Plan, samples: int, seed: int = 0, *, substeps: int = SUBSTEPS, physics="nonlinear"
+) -> np.ndarray:
     """The first `samples` nonlinear trajectories (S, N+1, 4) of `verify(plan, seed=seed)`."""
     from .._verify import sample_key
 
@@ -210,9 +232,18 @@ def states(plan: Plan, samples: int, seed: int = 0, *, substeps: int = SUBSTEPS)
     fixed = {p: float(v) for p, v in plan.system.params.items() if p not in spec.unc_names}
     out = []
     for b in range(-(-samples // _rollout.BLOCK)):
-        _, _, X = _block(spec, key, b, dyn, int(substeps), fixed, float(plan.task.dt))
+        _, _, X = _block(spec, key, b, dyn, int(substeps), fixed, float(plan.task.dt), physics)
         out.append(np.moveaxis(np.asarray(X), -1, 0))
     return np.concatenate(out)[:samples]
 
 
-__all__ = ["NonlinearResult", "SUBSTEPS", "acceleration", "simulate", "states", "step", "verify"]
+__all__ = [
+    "NonlinearResult",
+    "PHYSICS",
+    "SUBSTEPS",
+    "acceleration",
+    "simulate",
+    "states",
+    "step",
+    "verify",
+]

@@ -23,7 +23,7 @@ def test_linearisation_is_the_benchmark_model():
     give the LCP's lambda = max(0, -(D x + h)) / F_ii at any state.
 
     Catches: the pole angle's sign convention flipped, the tip force on the cart, a wall
-    force with the wrong sign or stiffness."""
+    force with the wrong sign or stiffness, a centripetal term left in physics="linear"."""
     system, task = systems.get("cartpole_softwalls")
     m = system.nominal.as_dict()
     dt = task.dt
@@ -39,6 +39,10 @@ def test_linearisation_is_the_benchmark_model():
     np.testing.assert_allclose(jax.jacfwd(acc, 1)(x0, u0, l0), Bc[2:, 0], atol=1e-12)
     np.testing.assert_allclose(jax.jacfwd(acc, 2)(x0, u0, l0), Cc[2:], atol=1e-12)
     rng = np.random.default_rng(0)
+    for _ in range(5):  # physics="linear" is the linear model at any state, not only near 0
+        x, u, lam = rng.normal(size=4), rng.normal(), np.abs(rng.normal(size=2))
+        got = np.asarray(cn.acceleration(jnp.asarray(x), u, lam[1] - lam[0], p, "linear"))
+        np.testing.assert_allclose(got, Ac[2:] @ x + Bc[2:, 0] * u + Cc[2:] @ lam, atol=1e-12)
     for _ in range(20):
         x = rng.normal(scale=[0.2, 0.3, 1, 1])
         lam = np.asarray(cn.wall_forces(jnp.asarray(x), jnp.zeros(2), p))

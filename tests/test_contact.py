@@ -248,3 +248,14 @@ def test_cli_verify_names_the_model(tmp_path, capsys):
     ):
         assert main([*cmd, *bad]) == 2
         assert message in capsys.readouterr().err
+
+
+def test_compare_table_names_a_non_exact_model():
+    """`compare`'s Markdown title says when the table is not on the exact LCP (the exact
+    model's title is unchanged)."""
+    from sdlcs_jax.paper._compare import _markdown
+
+    data = {"system": "cartpole_softwalls", "samples": 10, "seed": 0, "rows": []}
+    assert "contact model" not in _markdown(data)
+    titled = _markdown({**data, "contact_model": "margin:0.0015"}).splitlines()[0]
+    assert titled.endswith("; contact model margin:0.0015, not the exact LCP)")

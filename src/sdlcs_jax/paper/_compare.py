@@ -41,7 +41,8 @@ def compare(
     ones are planned. Every plan is verified twice with the same draws: on all constraints and
     on the terminal set alone (the paper judges its baselines by the terminal set). Rows of
     the nominal plan have `setting` and `value` None. `contact_model` is the verifier's
-    (default exact; see `sdlcs_jax.verify`): the table's title and the JSON name it.
+    (default exact; see `sdlcs_jax.verify`): the table's title and the JSON (`contact_model`)
+    name a non-exact one.
     """
     model = parse_contact_model(contact_model)
     rows = []
@@ -78,13 +79,9 @@ def compare(
                 ),
             }
         )
-    data = {
-        "system": system_name,
-        "samples": samples,
-        "seed": seed,
-        "contact_model": model.name,
-        "rows": rows,
-    }
+    data: dict = {"system": system_name, "samples": samples, "seed": seed, "rows": rows}
+    if not model.is_exact:  # the exact model's JSON stays as it was
+        data["contact_model"] = model.name
     md = _markdown(data)
     if out_dir is not None:
         out = Path(out_dir)

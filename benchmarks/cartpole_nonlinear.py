@@ -1,6 +1,6 @@
 """Does a plan survive the linearisation? Every stored cart-pole plan verified on the linear
 LCS (the exact LCP, the verdict CI checks) and on the nonlinear cart-pole with spring walls
-(`sdlcs_jax.systems.cartpole_nonlinear`), with the same samples; plus the RK4 substep
+(`sdlcs_jax.cartpole_nonlinear`), with the same samples; plus the RK4 substep
 convergence on one plan.
 
 Writes benchmarks/results/cartpole_nonlinear.json and prints a Markdown table. Usage:
@@ -19,7 +19,7 @@ import numpy as np
 from _machine import machine
 
 import sdlcs_jax as sj
-from sdlcs_jax.systems import cartpole_nonlinear as cn
+from sdlcs_jax import cartpole_nonlinear as cn
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -36,12 +36,28 @@ CASES = {
 }
 
 
+def xla_cost(plan, spec: str) -> dict:
+    """XLA's cost analysis of one compiled chunk (flops, bytes accessed): a count of the work
+    that does not depend on the machine's load."""
+    import jax.numpy as jnp
+
+    from sdlcs_jax import _rollout, _verify
+
+    model = sj.contact.parse(spec)
+    entry = _verify._compiled(plan, "all", None, False, 1, model)
+    dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
+    args = (_verify.sample_key(plan, 0), jnp.int32(0), dyn, jnp.int32(1 << 20))
+    cost = entry.run.lower(*args).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    return {k: float(cost[k]) for k in ("flops", "bytes accessed") if k in cost}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "contact_models.json"))
     args = ap.parse_args()
-    samples, repeats = (65_536, 2) if args.quick else (262_144, 5)
+    samples, repeats = (65_536, 2) if args.quick else (262_144, 7)
     out = {
         "machine": machine(jax=jax.__version__, sdlcs_jax=sj.__version__),
         "devices": len(jax.devices()),
@@ -62,13 +78,19 @@ def main() -> None:
                 rep = sj.verify(plan, samples, r, contact_model=spec, progress=False)
                 rates[spec].append(rep.rollouts_per_s)
         med = {s: statistics.median(v) for s, v in rates.items()}
+        cost = {s: xla_cost(plan, s) for s in specs}
         out["systems"][name] = {
             "plan": file,
             "rollouts_per_s": rates,
             "median_rollouts_per_s": med,
             "ratio_to_exact": {s: med[s] / med["exact"] for s in models},
+            "xla_cost": cost,
+            "xla_flops_ratio_to_exact": {
+                s: cost[s]["flops"] / cost["exact"]["flops"] for s in models if "flops" in cost[s]
+            },
         }
-        print(name, {s: f"{med[s] / med['exact']:.3f}" for s in models}, flush=True)
+        flops = out["systems"][name]["xla_flops_ratio_to_exact"]
+        print(name, {s: f"{med[s] / med['exact']:.3f}" for s in models}, "flops", flops, flush=True)
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {args.out}")

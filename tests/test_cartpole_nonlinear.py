@@ -1,4 +1,4 @@
-"""The nonlinear cart-pole with spring walls (`sdlcs_jax.systems.cartpole_nonlinear`): its
+"""The nonlinear cart-pole with spring walls (`sdlcs_jax.cartpole_nonlinear`): its
 linearisation is the benchmark's, its walls are the LCP's, and its trajectories match an
 independent scipy `solve_ivp` integration of the same physics on the verifier's samples."""
 
@@ -11,7 +11,7 @@ from scipy.integrate import solve_ivp
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
-from sdlcs_jax.systems import cartpole_nonlinear as cn
+from sdlcs_jax import cartpole_nonlinear as cn
 
 STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
 PARAMS = dict(systems.get("cartpole_softwalls")[0].params)

@@ -25,7 +25,7 @@ The samples are the verifier's own (`verify`'s draws for the plan and seed: the 
 stiffnesses, $x_0$, and the noise $w_k$ added at the end of each dt, $v_k$ held over it), so
 the obtained probability is comparable sample for sample with `sdlcs_jax.verify`.
 
->>> from sdlcs_jax.systems import cartpole_nonlinear
+>>> from sdlcs_jax import cartpole_nonlinear
 >>> res = cartpole_nonlinear.verify(plan, samples=20_000, seed=0)
 >>> res.probability, res.ci
 """
@@ -39,9 +39,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _rollout
-from .._plan import Plan
-from .._probability import clopper_pearson
+from . import _rollout
+from ._plan import Plan
+from ._probability import clopper_pearson
 
 #: RK4 steps per dt by default (dt / 40 = 0.8 ms; the walls' period is about 0.6 s).
 SUBSTEPS = 40
@@ -161,7 +161,7 @@ def _block(spec, key, block, dyn, substeps, fixed, dt, physics):
 
 def _spec(plan: Plan, events: str) -> _rollout.RolloutSpec:
     # the verifier's cached spec of this plan's structure: one compilation per structure
-    from .._verify import _compiled
+    from ._verify import _compiled
 
     return _compiled(plan, events, None, False, 1).spec
 
@@ -179,10 +179,10 @@ def verify(
     """Obtained violation probability of a cart-pole plan on the continuous-time physics
     (`physics`: "nonlinear", or "linear" to isolate the time discretisation; see `PHYSICS`),
     with the verifier's samples for (plan, seed); see the module docstring."""
-    from .._options import check_choice
+    from ._options import check_choice
 
     check_choice("physics", physics, PHYSICS)
-    from .._verify import sample_key
+    from ._verify import sample_key
 
     if plan.system.name != "cartpole_softwalls":
         raise ValueError(
@@ -224,7 +224,7 @@ def states(
     plan: Plan, samples: int, seed: int = 0, *, substeps: int = SUBSTEPS, physics="nonlinear"
 ) -> np.ndarray:
     """The first `samples` nonlinear trajectories (S, N+1, 4) of `verify(plan, seed=seed)`."""
-    from .._verify import sample_key
+    from ._verify import sample_key
 
     spec = _spec(plan, "all")
     dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)

@@ -10,8 +10,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import sdlcs_jax as sj
-from sdlcs_jax import systems
 from sdlcs_jax import cartpole_nonlinear as cn
+from sdlcs_jax import systems
 
 STORED = Path(__file__).resolve().parents[1] / "verify" / "plans"
 PARAMS = dict(systems.get("cartpole_softwalls")[0].params)

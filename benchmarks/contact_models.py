@@ -57,7 +57,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "contact_models.json"))
     args = ap.parse_args()
-    samples, repeats = (65_536, 2) if args.quick else (262_144, 7)
+    samples, repeats = (65_536, 2) if args.quick else (131_072, 5)
     out = {
         "machine": machine(jax=jax.__version__, sdlcs_jax=sj.__version__),
         "devices": len(jax.devices()),

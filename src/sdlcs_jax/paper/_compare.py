@@ -8,6 +8,8 @@ from pathlib import Path
 from .._plan_io import load_plan, write_json_atomic, write_text_atomic
 from .._probability import clopper_pearson
 from .._verify import verify
+from ..contact import AbstractContactModel
+from ..contact import parse as parse_contact_model
 from ._plans import make_paper_plan
 from ._tables import PAPER_RESULTS, paper_settings, plan_filename
 
@@ -30,6 +32,7 @@ def compare(
     out_dir: str | Path | None = None,
     time_limit: float | None = 60.0,
     progress=None,
+    contact_model: str | AbstractContactModel | None = None,
 ) -> tuple[str, dict]:
     """Plan (or load) every method, verify each, and return (Markdown, JSON-able dict).
 
@@ -39,8 +42,11 @@ def compare(
     ones are planned. Every plan is verified once; its samples are judged on all constraints
     and, in the same pass, on the terminal set alone (the paper judges its baselines by the
     terminal set; the numbers are those of `verify(..., events="terminal")`). Rows of
-    the nominal plan have `setting` and `value` None.
+    the nominal plan have `setting` and `value` None. `contact_model` is the verifier's
+    (default exact; see `sdlcs_jax.verify`): the table's title and the JSON (`contact_model`)
+    name a non-exact one.
     """
+    model = parse_contact_model(contact_model)
     rows = []
     paper = PAPER_RESULTS[system_name]
     for method, value, contact in paper_settings(system_name):
@@ -52,7 +58,7 @@ def compare(
             plan = make_paper_plan(
                 system_name, method, value, time_limit=time_limit, contact=contact
             )
-        full = verify(plan, samples, seed, progress=progress)
+        full = verify(plan, samples, seed, progress=progress, contact_model=model)
         k_term = full.terminal_violations  # events="terminal" counted in the same pass
         rows.append(
             {
@@ -76,7 +82,9 @@ def compare(
                 ),
             }
         )
-    data = {"system": system_name, "samples": samples, "seed": seed, "rows": rows}
+    data: dict = {"system": system_name, "samples": samples, "seed": seed, "rows": rows}
+    if not model.is_exact:  # the exact model's JSON stays as it was
+        data["contact_model"] = model.name
     md = _markdown(data)
     if out_dir is not None:
         out = Path(out_dir)
@@ -87,9 +95,12 @@ def compare(
 
 
 def _markdown(data: dict) -> str:
+    model = data.get("contact_model", "exact")
     lines = [
         f"### {data['system']}: obtained violation probability "
-        f"({data['samples']:,} samples, seed {data['seed']}, 95 % Clopper-Pearson)",
+        f"({data['samples']:,} samples, seed {data['seed']}, 95 % Clopper-Pearson"
+        + ("" if model == "exact" else f"; contact model {model}, not the exact LCP")
+        + ")",
         "",
         "| method | setting | plan status | all constraints | terminal set | paper (1000) |",
         "|---|---|---|---|---|---|",

@@ -11,6 +11,10 @@ from . import lcp as lcp  # noqa: E402
 from . import paper as paper  # noqa: E402
 from . import planners as planners  # noqa: E402
 from . import systems as systems  # noqa: E402
+from ._allocation import RiskAllocation as RiskAllocation  # noqa: E402
+from ._certificate import Certificate as Certificate  # noqa: E402
+from ._certify import CertifyResult as CertifyResult  # noqa: E402
+from ._certify import certify as certify  # noqa: E402
 from ._devices import use_host_devices as use_host_devices  # noqa: E402
 from ._errors import InfeasibleError as InfeasibleError  # noqa: E402
 from ._errors import NoIncumbentError as NoIncumbentError  # noqa: E402

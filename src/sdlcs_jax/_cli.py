@@ -179,6 +179,27 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--horizon", type=_horizon, default=None, help="override the horizon N")
     pl.add_argument("-o", "--output", required=True, help="plan file to write")
     pl.add_argument("--quiet", action="store_true", help="no solver output, no summary line")
+    cg = pl.add_argument_group(
+        "certified plans (miqpcc)",
+        "--certify: calibrate the plan's back-offs on samples of calibration seeds, then "
+        "certify P(violation) <= DELTA on fresh samples of an independent certificate seed "
+        "(docs/certify.md). A plan that fails its certificate is not written (exit 1).",
+    )
+    cg.add_argument("--certify", action="store_true", help="calibrate and certify the plan")
+    cg.add_argument(
+        "--calibration-samples", type=_samples, default=50_000, help="per calibration (5e4)"
+    )
+    cg.add_argument("--calibration-seed", type=_seed, default=1, help="first calibration seed")
+    cg.add_argument(
+        "--certificate-samples", type=_samples, default=100_000, help="certificate rollouts"
+    )
+    cg.add_argument("--certificate-seed", type=_seed, default=1_000_003)
+    cg.add_argument(
+        "--certificate-method", choices=("clopper_pearson", "sequential"), default="clopper_pearson"
+    )
+    cg.add_argument(
+        "--certify-iterations", type=_horizon, default=6, help="most re-plans of the loop (6)"
+    )
 
     ve = add(
         "verify",
@@ -209,6 +230,12 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         metavar="OUT",
         help="also write a JSON report (format sdlcs-report/1)",
+    )
+    ve.add_argument(
+        "--recheck-certificate",
+        action="store_true",
+        help="re-run each certified plan's certificate samples and compare the counts "
+        "(exit 1 on a mismatch)",
     )
     ve.add_argument(
         "--count-solutions",
@@ -449,6 +476,8 @@ def _cmd_plan(args) -> int:
         system, task = systems.get(args.system, args.delta, **_task_options(args))
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc)) from None
+    if args.certify:
+        return _certify_plan(args, system, task)
     try:
         plan = make_plan(
             system,
@@ -477,6 +506,72 @@ def _cmd_plan(args) -> int:
             f"time={plan.solve_time:.1f}s solver={plan.solver}"
         )
     return 0
+
+
+def _certify_plan(args, system, task) -> int:
+    """`sdlcs plan --certify`: the certified plan is written only where it PASSes."""
+    from ._certify import certify
+    from ._errors import PlanningError
+    from ._plan_io import save_plan
+
+    if args.method != "miqpcc":
+        raise UsageError("--certify: only --method miqpcc plans are calibrated and certified")
+    try:
+        result = certify(
+            system,
+            task,
+            contact=args.contact,
+            time_limit=20.0 if args.time_limit is None else args.time_limit,
+            calibration_samples=args.calibration_samples,
+            calibration_seed=args.calibration_seed,
+            certificate_samples=args.certificate_samples,
+            certificate_seed=args.certificate_seed,
+            method=args.certificate_method,
+            iterations=args.certify_iterations,
+            solver=args.solver,
+            mip_gap=args.mip_gap,
+        )
+    except PlanningError as exc:
+        print(f"sdlcs plan: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    c = result.certificate
+    line = (
+        f"certificate {c.verdict}: {c.violations} of {c.samples:,} violated (seed {c.seed}), "
+        f"{c.confidence:.0%} interval [{_fmt_p(c.interval[0])}, {_fmt_p(c.interval[1])}] vs "
+        f"delta={task.delta}; {c.iterations} planner runs, stop: {result.stop_reason}; "
+        f"cost {result.plan.objective:.6g} (uniform plan {result.uniform.objective:.6g})"
+    )
+    if not result.certified:
+        print(f"sdlcs plan: not certified, no plan written: {line}", file=sys.stderr)
+        return EXIT_FAIL
+    _write(save_plan, result.plan, args.output)
+    if not args.quiet:
+        print(f"{args.output}: {line}")
+    return 0
+
+
+def _certificate_lines(files, plans, recheck: bool) -> tuple[list[str], bool]:
+    """One line per plan with a certificate (and its re-check where asked); any mismatch?"""
+    from ._certify import recheck as recheck_plan
+
+    lines, bad = [], False
+    for path, plan in zip(files, plans, strict=True):
+        c = plan.certificate
+        if c is None:
+            continue
+        lines.append(
+            f"certificate {path.stem}: {c.verdict} ({c.method}) {c.violations} of "
+            f"{c.samples:,}, seed {c.seed}, {c.confidence:.0%} interval "
+            f"[{_fmt_p(c.interval[0])}, {_fmt_p(c.interval[1])}] vs delta {c.delta:g}; "
+            f"calibration seeds {list(c.calibration_seeds)}, {c.iterations} runs"
+        )
+        if recheck:
+            same, msg = recheck_plan(plan)
+            bad |= not same
+            lines.append(f"  {msg}")
+    return lines, bad
 
 
 def _verify_row(path: Path, plan, report) -> list[str]:
@@ -555,6 +650,9 @@ def _cmd_verify(args) -> int:
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
+    cert_lines, cert_bad = _certificate_lines(files, plans, args.recheck_certificate)
+    if cert_lines:
+        print("\n" + "\n".join(cert_lines))
     if any(r["delta"] is None for r in records):
         print(
             "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "
@@ -576,7 +674,7 @@ def _cmd_verify(args) -> int:
         )
     if args.report:
         print(f"HTML report: {_write_report(args.report, files, plans, reports)}")
-    if any(r["verdict"] == FAIL for r in records):
+    if any(r["verdict"] == FAIL for r in records) or cert_bad:
         return EXIT_FAIL
     return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
 

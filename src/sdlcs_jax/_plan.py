@@ -9,6 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _fields
+from ._allocation import RiskAllocation
+from ._certificate import Certificate
 from ._fields import shape_error
 from ._lcs import SDLCS
 from ._options import PLAN_METHODS, PlanMethod, check_choice
@@ -35,6 +37,11 @@ class Plan(eqx.Module):
         solve_time: wall seconds spent in the solver.
         solver: solver name.
         settings: planner settings (name -> JSON-compatible value), e.g. big-M mode, beta.
+        risk_allocation: the MIQPCC's risks per (row, step) and (channel, step) and its
+            back-offs (`RiskAllocation`), where not the paper's uniform split; None otherwise.
+        certificate: the plan's certificate (`Certificate`, from `sdlcs_jax.certify`): a
+            Monte Carlo bound on its violation probability from samples never used to make
+            it; None for a plan that was not certified.
     """
 
     system: SDLCS
@@ -52,6 +59,8 @@ class Plan(eqx.Module):
     solve_time: float = eqx.field(static=True)
     solver: str = eqx.field(static=True)
     setting_items: tuple[tuple[str, Any], ...] = eqx.field(static=True)
+    risk_allocation: RiskAllocation | None = eqx.field(static=True)
+    certificate: Certificate | None = eqx.field(static=True)
 
     def __init__(
         self,
@@ -71,6 +80,8 @@ class Plan(eqx.Module):
         solve_time: float,
         solver: str,
         settings: dict[str, Any] | None = None,
+        risk_allocation: RiskAllocation | None = None,
+        certificate: Certificate | None = None,
     ):
         check_choice("Plan.method", method, PLAN_METHODS)
         N, nx, nu, nc = task.horizon, system.nx, system.nu, system.nc
@@ -98,6 +109,23 @@ class Plan(eqx.Module):
                 f"[{lo[i]:g}, {hi[i]:g}]"
             )
         check_dimensions(system, task, "Plan: ")
+        if risk_allocation is not None:
+            if not isinstance(risk_allocation, RiskAllocation):
+                raise TypeError(
+                    "Plan.risk_allocation: expected a RiskAllocation or None, got "
+                    f"{type(risk_allocation)}"
+                )
+            risk_allocation.check(task, nc, "Plan.risk_allocation")
+            if risk_allocation.is_uniform(task, nc):
+                risk_allocation = None  # the default is not recorded
+        if certificate is not None:
+            if not isinstance(certificate, Certificate):
+                raise TypeError(
+                    f"Plan.certificate: expected a Certificate or None, got {type(certificate)}"
+                )
+            certificate.check(task.delta, "Plan.certificate")
+        self.risk_allocation = risk_allocation
+        self.certificate = certificate
         self.system = system
         self.task = task
         self.method = method

@@ -14,6 +14,18 @@ naming the field), checked field by field, and never executed or unpickled. The 
 - ``arrays``: u, x, lam, z, Sigma_x, psi.
 
 Floats are written with Python's shortest round-trip repr, so a file round-trips exactly.
+
+Format ``"sdlcs-plan/2"`` is written only for a plan that uses one of its optional top-level
+fields (every other plan is written as ``"sdlcs-plan/1"``, byte for byte as before); both are
+read:
+
+- ``risk_allocation``: ``state`` (L, N+1), ``comp`` (N, nc) and optionally ``backoffs``
+  (L, N+1): the MIQPCC's risks per (row, step) and (channel, step) where they are not the
+  paper's uniform split (`sdlcs_jax.RiskAllocation`; checked: shapes, ranges, sum <= Delta).
+- ``certificate``: the Monte Carlo certificate (`sdlcs_jax.Certificate`: method, samples,
+  seed, violations, interval, confidence, delta, verdict, calibration_seeds,
+  calibration_samples, iterations, stop_reason, budget); its interval is recomputed from its
+  counts and its verdict from its interval, and its seed must not be a calibration seed.
 """
 
 from __future__ import annotations
@@ -28,6 +40,8 @@ from typing import Any, NoReturn, TypeVar, overload
 
 import numpy as np
 
+from ._allocation import RiskAllocation
+from ._certificate import CERTIFICATE_FIELDS, CERTIFICATE_METHODS, Certificate
 from ._errors import PlanFileError
 from ._lcs import LCS_FIELDS, SDLCS, AffineModel, lcs_shapes
 from ._options import PLAN_METHODS, SIGMA_Y_MODES, WHEN
@@ -35,9 +49,11 @@ from ._plan import Plan
 from ._task import MAX_HORIZON, StateConstraint, Task, lambda_u_within
 
 FORMAT = "sdlcs-plan/1"
+FORMAT_2 = "sdlcs-plan/2"  # a plan with a risk allocation or a certificate
 REPORT_FORMAT = "sdlcs-report/1"
 
 _TOP = ("format", "system", "task", "plan", "arrays")
+_TOP_2_OPTIONAL = ("risk_allocation", "certificate")
 _SYSTEM = (
     "kind",
     "name",
@@ -85,7 +101,20 @@ def _bounds(a) -> list:
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
-    """The JSON-compatible dictionary of `plan` (format sdlcs-plan/1)."""
+    """The JSON-compatible dictionary of `plan` (format sdlcs-plan/1; sdlcs-plan/2 where it
+    has a risk allocation or a certificate)."""
+    out = _plan_to_dict_1(plan)
+    if plan.risk_allocation is None and plan.certificate is None:
+        return out
+    out["format"] = FORMAT_2
+    if plan.risk_allocation is not None:
+        out["risk_allocation"] = plan.risk_allocation.to_dict()
+    if plan.certificate is not None:
+        out["certificate"] = plan.certificate.to_dict()
+    return out
+
+
+def _plan_to_dict_1(plan: Plan) -> dict[str, Any]:
     from . import systems
 
     s, t = plan.system, plan.task
@@ -213,7 +242,8 @@ def _open_mode(path: Path) -> int:
 
 
 def save_plan(plan: Plan, path: str | os.PathLike) -> None:
-    """Write `plan` to `path` (JSON, format sdlcs-plan/1, atomic)."""
+    """Write `plan` to `path` (JSON, format sdlcs-plan/1, or /2 for a plan with a risk
+    allocation or a certificate; atomic)."""
     write_json_atomic(path, plan_to_dict(plan))
 
 
@@ -421,12 +451,90 @@ def load_plan(path: str | os.PathLike) -> Plan:
 def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     """Validate a parsed plan file and build the `Plan` (see the module docstring)."""
     r = _Reader(source)
-    top = r.obj(data, "", _TOP)
-    if top["format"] != FORMAT:
-        r.fail("format", f"unsupported format {top['format']!r}; this version reads {FORMAT!r}")
+    version = data.get("format") if isinstance(data, dict) else None
+    optional = tuple(k for k in _TOP_2_OPTIONAL if k in data) if version == FORMAT_2 else ()
+    top = r.obj(data, "", _TOP + optional)
+    if top["format"] not in (FORMAT, FORMAT_2):
+        r.fail(
+            "format",
+            f"unsupported format {top['format']!r}; this version reads {FORMAT!r} and {FORMAT_2!r}",
+        )
     system = _read_system(r, top["system"])
     task = _read_task(r, top["task"], system)
-    return _read_plan(r, top["plan"], top["arrays"], system, task)
+    plan = _read_plan(r, top["plan"], top["arrays"], system, task)
+    if version == FORMAT_2:
+        if not optional:
+            r.fail("format", f"{FORMAT_2!r} needs risk_allocation or certificate")
+        extra: dict[str, Any] = {}
+        if "risk_allocation" in top:
+            extra["risk_allocation"] = _read_allocation(r, top["risk_allocation"], task, system.nc)
+        if "certificate" in top:
+            extra["certificate"] = _read_certificate(r, top["certificate"], task)
+        plan = plan.replace(**extra)
+    return plan
+
+
+def _read_allocation(r: _Reader, raw, task: Task, nc: int) -> RiskAllocation:
+    L, N = len(task.constraints), task.horizon
+    keys = (
+        ("state", "comp", "backoffs")
+        if isinstance(raw, dict) and "backoffs" in raw
+        else (
+            "state",
+            "comp",
+        )
+    )
+    a = r.obj(raw, "risk_allocation", keys)
+    alloc = RiskAllocation(
+        state=r.array(a["state"], "risk_allocation.state", (L, N + 1)),
+        comp=r.array(a["comp"], "risk_allocation.comp", (N, nc)),
+        backoffs=(
+            r.array(a["backoffs"], "risk_allocation.backoffs", (L, N + 1))
+            if "backoffs" in a
+            else None
+        ),
+    )
+    try:
+        alloc.check(task, nc, "risk_allocation")
+    except ValueError as exc:
+        raise PlanFileError(f"{r.source}: {exc}") from None
+    if alloc.is_uniform(task, nc):
+        r.fail("risk_allocation", "the paper's uniform split is the default: omit the field")
+    return alloc
+
+
+def _read_certificate(r: _Reader, raw, task: Task) -> Certificate:
+    c = r.obj(raw, "certificate", CERTIFICATE_FIELDS)
+    where = "certificate"
+    interval = r.vector(c["interval"], f"{where}.interval")
+    if interval.shape != (2,):
+        r.fail(f"{where}.interval", f"expected [lower, upper], got {interval.shape[0]} numbers")
+    seeds = c["calibration_seeds"]
+    if not isinstance(seeds, list):
+        r.fail(f"{where}.calibration_seeds", f"expected a list of integers, got {_kind(seeds)}")
+    budget = c["budget"]
+    cert = Certificate(
+        method=r.string(c["method"], f"{where}.method", CERTIFICATE_METHODS),
+        samples=r.integer(c["samples"], f"{where}.samples", positive=True),
+        seed=r.integer(c["seed"], f"{where}.seed"),
+        violations=r.integer(c["violations"], f"{where}.violations"),
+        interval=(float(interval[0]), float(interval[1])),
+        confidence=r.number(c["confidence"], f"{where}.confidence"),
+        delta=r.number(c["delta"], f"{where}.delta"),
+        verdict=r.string(c["verdict"], f"{where}.verdict", ("PASS", "FAIL", "INCONCLUSIVE")),
+        calibration_seeds=tuple(
+            r.integer(s, f"{where}.calibration_seeds[{i}]") for i, s in enumerate(seeds)
+        ),
+        calibration_samples=r.integer(c["calibration_samples"], f"{where}.calibration_samples"),
+        iterations=r.integer(c["iterations"], f"{where}.iterations"),
+        stop_reason=r.string(c["stop_reason"], f"{where}.stop_reason"),
+        budget=None if budget is None else r.integer(budget, f"{where}.budget", positive=True),
+    )
+    try:
+        cert.check(task.delta, "certificate")
+    except ValueError as exc:
+        raise PlanFileError(f"{r.source}: {exc}") from None
+    return cert
 
 
 def _read_system(r: _Reader, raw) -> SDLCS:

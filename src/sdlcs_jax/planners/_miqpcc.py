@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 import equinox as eqx
 import numpy as np
 
+from .._allocation import RiskAllocation
 from .._lcs import SDLCS
 from .._options import CONTACT_FORMS, SIGMA_X_MODES, Contact, Method, SigmaX, check_choice
 from .._plan import Plan
@@ -49,6 +50,9 @@ class MIQPSettings(eqx.Module):
             point; big-M rows leak within the MIP solver's integrality tolerance); None keeps
             the MIP solver's point.
         verbose: the solver's log.
+        allocation: the risk of every chance constraint per step, and optional back-offs
+            (`sdlcs_jax.RiskAllocation`); None (default) is the paper's uniform Boole split.
+            A plan made with any other allocation records it (`Plan.risk_allocation`).
         options: passed to `cvxpy.Problem.solve` (e.g. `{"scip_params": {...}}`).
     """
 
@@ -62,6 +66,7 @@ class MIQPSettings(eqx.Module):
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False
+    allocation: RiskAllocation | None = None
     options: dict[str, Any] = eqx.field(default_factory=dict, converter=dict)
 
     def __check_init__(self):
@@ -72,6 +77,10 @@ class MIQPSettings(eqx.Module):
             )
         if not 0 <= self.mip_gap < 1:
             raise ValueError(f"mip_gap: expected a relative gap in [0, 1), got {self.mip_gap!r}")
+        if self.allocation is not None and not isinstance(self.allocation, RiskAllocation):
+            raise TypeError(
+                f"allocation: expected a RiskAllocation or None, got {type(self.allocation)}"
+            )
         if not isinstance(self.warm_start, (bool, Plan)):
             raise TypeError(
                 f"warm_start: expected True, False or a Plan, got {type(self.warm_start)}"
@@ -151,8 +160,10 @@ class MIQPCC(AbstractPlanner):
         from .miqp import solve_along_modes, solve_miqp
 
         if self.sigma_x == "paper":
-            return solve_miqp(system, task, self.settings, method="miqpcc")
-        return solve_along_modes(system, task, self.settings, self.sigma_x_iterations)
+            plan = solve_miqp(system, task, self.settings, method="miqpcc")
+        else:
+            plan = solve_along_modes(system, task, self.settings, self.sigma_x_iterations)
+        return _with_allocation(plan, self.settings.allocation)
 
 
 class Nominal(AbstractPlanner):
@@ -178,7 +189,7 @@ class Nominal(AbstractPlanner):
         from .miqp import solve_miqp
 
         nx = system.nx
-        return solve_miqp(
+        plan = solve_miqp(
             system.deterministic(),
             task.replace(Sigma0=np.zeros((nx, nx))),
             self.settings,
@@ -186,6 +197,14 @@ class Nominal(AbstractPlanner):
             plan_system=system,
             plan_task=task,
         )
+        return _with_allocation(plan, self.settings.allocation)
+
+
+def _with_allocation(plan: Plan, allocation: RiskAllocation | None) -> Plan:
+    """The plan, recording its allocation where it is not the paper's uniform split."""
+    if allocation is None or allocation.is_uniform(plan.task, plan.system.nc):
+        return plan
+    return plan.replace(risk_allocation=allocation)
 
 
 def _split(keywords: dict[str, Any], own: tuple[str, ...] = ()) -> dict[str, Any]:

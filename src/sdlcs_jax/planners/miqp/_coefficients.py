@@ -19,6 +19,7 @@ import dataclasses
 import numpy as np
 from scipy.stats import norm
 
+from ..._allocation import RiskAllocation
 from ..._covariance import propagate_covariance, y_std
 from ..._lcs import SDLCS
 from ..._options import CONTACT_FORMS, Contact, check_choice
@@ -94,13 +95,28 @@ class Coefficients:
     u_hi: np.ndarray
     contact: Contact = "paper"
     cost_cutoff: float | None = None
+    allocation: RiskAllocation | None = None
+
+    def comp_quantiles(self) -> tuple[np.ndarray, np.ndarray]:
+        r"""`(N, nc)` arrays $\zeta_{k,i}$ and $\eta_{k,i}$ (the uniform split's scalars
+        everywhere unless `allocation` gives per-(k, i) risks)."""
+        if self.allocation is None:
+            shape = self.psi.shape
+            return np.full(shape, self.mult.zeta), np.full(shape, self.mult.eta)
+        theta = self.allocation.comp
+        return norm.isf(theta / 2.0), norm.isf(theta)
 
     def replace(self, **changes) -> Coefficients:
         return dataclasses.replace(self, **changes)
 
 
 def coefficients(
-    system: SDLCS, task: Task, *, contact: Contact = "paper", Sigma_x: np.ndarray | None = None
+    system: SDLCS,
+    task: Task,
+    *,
+    contact: Contact = "paper",
+    Sigma_x: np.ndarray | None = None,
+    allocation: RiskAllocation | None = None,
 ) -> Coefficients:
     r"""The paper's constants for `(system, task)`, with the constant big-M `task.big_m`.
 
@@ -123,26 +139,38 @@ def coefficients(
         )
     ps = y_std(system, task, Sigma_x)
     mult = risk_multipliers(task, nc)
-    G, b, _, active = task.constraint_arrays()
+    G, b, risk, active = task.constraint_arrays()
     kappa = np.sqrt(np.clip(np.einsum("li,kij,lj->lk", G, Sigma_x, G), 0.0, None))
     eps, M = task.epsilon, task.big_m
+    state_rhs = b[:, None] - mult.alpha[:, None] * kappa
+    zeta: float | np.ndarray = mult.zeta
+    eta: float | np.ndarray = mult.eta
+    if allocation is not None:
+        allocation.check(task, nc, "allocation")
+        # inactive entries keep the row's own risk: their constants are never used
+        alpha = norm.isf(np.where(active, allocation.state, risk[:, None]))
+        state_rhs = b[:, None] - alpha * kappa
+        if allocation.backoffs is not None:
+            state_rhs = np.where(active, b[:, None] - allocation.backoffs, state_rhs)
+        zeta, eta = norm.isf(allocation.comp / 2.0), norm.isf(allocation.comp)
     return Coefficients(
         Sigma_x=Sigma_x,
         psi=ps,
         mult=mult,
         kappa=kappa,
-        state_rhs=b[:, None] - mult.alpha[:, None] * kappa,
+        state_rhs=state_rhs,
         active=active,
         G=G,
-        contact_lo=mult.zeta * ps if contact == "paper" else np.zeros((N, nc)),
-        contact_hi=eps - mult.zeta * ps if contact == "paper" else np.zeros((N, nc)),
-        free_lo=eps + mult.eta * ps,
+        contact_lo=zeta * ps if contact == "paper" else np.zeros((N, nc)),
+        contact_hi=eps - zeta * ps if contact == "paper" else np.zeros((N, nc)),
+        free_lo=eps + eta * ps,
         lam_big=np.full((N, nc), M),
         y_big=np.full((N, nc), M),
         forced=np.full((N, nc), -1, dtype=np.int8),
         u_lo=np.broadcast_to(np.asarray(task.u_min, dtype=np.float64), (N, task.nu)).copy(),
         u_hi=np.broadcast_to(np.asarray(task.u_max, dtype=np.float64), (N, task.nu)).copy(),
         contact=contact,
+        allocation=allocation,
     )
 
 

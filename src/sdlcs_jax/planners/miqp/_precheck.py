@@ -166,10 +166,10 @@ def precheck(
     bounds = interval_bounds(system, task, coef) if bounds is None else bounds
     parts = covariance_parts(system, task, coef.Sigma_x)
     N, nc = task.horizon, system.nc
-    eps, zeta, eta = task.epsilon, coef.mult.zeta, coef.mult.eta
+    eps = task.epsilon
+    zetas, etas = coef.comp_quantiles()  # per (k, i): a risk allocation may vary them
     names = system.contact_names
     lambda_u = np.asarray(task.lambda_u, dtype=np.float64)
-    psi_max = eps / (2.0 * zeta)
     findings: list[Finding] = []
     forced = np.full((N, nc), -1, dtype=np.int8)
     conflicts: list[tuple[int, str]] = []
@@ -177,6 +177,8 @@ def precheck(
     for k in range(N):
         for i in range(nc):
             ps = float(coef.psi[k, i])
+            zeta, eta = float(zetas[k, i]), float(etas[k, i])
+            psi_max = eps / (2.0 * zeta)
             where = f"step {k}, channel {names[i]}"
             contact_ok = no_contact_ok = True
             if coef.contact == "paper" and 2.0 * zeta * ps > eps:

@@ -193,7 +193,9 @@ def solve_miqp(
     t_start = time.perf_counter()
 
     # 1. constants and the Lemma-1 pre-check: no solver has run yet
-    coef = coefficients(system, task, contact=settings.contact, Sigma_x=Sigma_x)
+    coef = coefficients(
+        system, task, contact=settings.contact, Sigma_x=Sigma_x, allocation=settings.allocation
+    )
     diagnosis = precheck(system, task, coef=coef)
     if diagnosis.infeasible:
         raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")

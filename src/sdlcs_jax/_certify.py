@@ -1,0 +1,425 @@
+r"""`certify`: the cheapest MIQPCC plan found whose violation probability on the exact-LCP
+system is at most $\Delta$, with a certificate from samples never used to make it.
+
+**The loop (calibration).** Start from the paper's plan (uniform Boole split, Gaussian
+back-offs). Each iteration $j$ draws `calibration_samples` exact-LCP rollouts of the current
+plan with the calibration seed $s_c + j$ (`trajectories`), reads the empirical margins
+$d_{l,k} = a_l^\top(x_k - \bar x_k)$ of every (row, step) and the joint violation frequency
+$\hat P_j$, and re-plans with **empirical-quantile back-offs**: the planned mean keeps
+$a_l^\top\bar x_k \le b_l - q_{1 - \sigma r_{l,k}}(d_{l,k})$, the $(1 - \sigma r_{l,k})$
+sample quantile of the margins in place of the Gaussian $\Phi^{-1}(1 - r_{l,k})\kappa_{l,k}$.
+This absorbs whatever the planner's covariance gets wrong (the contact forces' response, the
+plan / exact-LCP mismatch of the paper's contact form). $r_{l,k}$ is the uniform split; the
+**global scale** $\sigma$ on it is found by bisection on the measured $\hat P_j$: a plan is
+*accepted* when $\hat P_j$ is below the level at which the certificate is expected to pass,
+
+$$\hat P_j + 1.96\sqrt{\Delta(1-\Delta)}\,(n_{cal}^{-1/2} + n_{cert}^{-1/2}) \le \Delta,$$
+
+The next $\sigma$ is the one at which the current calibration samples predict
+$\hat P$ = the acceptance level (each row keeping its slack beyond its back-off,
+`predicted_scale`); where that falls outside the bracket of measured scales (accepted below,
+rejected above), a step proportional to level / $\hat P_j$ from the measured scale, and the
+bracket's geometric middle where that too falls outside. The loop stops when an accepted plan's
+$\hat P_j$ is within 10 % of the acceptance level or the bracket is narrower than a factor
+`scale_tolerance` ("converged"), when a re-plan repeats the last modes at the same scale
+("repeat"), or after `iterations` planner runs ("iteration_limit"). The cheapest accepted plan
+is kept (the uniform plan is a candidate too: its own calibration is iteration 0).
+
+**The certificate.** The kept plan is verified once on `certificate_samples` fresh rollouts
+with the certificate seed (disjoint from every calibration seed; checked), by Clopper-Pearson
+at `confidence` or by the sequential check (`Certificate`, whose docstring states the
+theorem). A plan whose certificate does not PASS is returned uncertified (`plan.certificate`
+None); the failed certificate is reported in `CertifyResult.certificate`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from ._allocation import RiskAllocation
+from ._certificate import CERTIFICATE_METHODS, Certificate, CertificateMethod
+from ._errors import InfeasibleError, NoIncumbentError
+from ._lcs import SDLCS
+from ._options import CONTACT_FORMS, Contact, check_choice
+from ._plan import Plan
+from ._probability import clopper_pearson
+from ._task import Task
+
+__all__ = ["CertifyResult", "Iteration", "certify", "margins"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Iteration:
+    """One planner run of the loop and its calibration (`probability` on `seed`)."""
+
+    scale: float
+    seed: int
+    objective: float | None  # None: the planner found no plan at this scale
+    probability: float | None
+    accepted: bool
+    modes_changed: int | None
+    status: str
+    seconds: float
+
+    def record(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class CertifyResult:
+    """What `certify` returns.
+
+    Arguments:
+        plan: the plan kept (with its certificate where certified, else without one).
+        certificate: the certificate of `plan` (PASS or not).
+        uniform: the paper's plan (uniform split) the loop started from.
+        history: every planner run with its calibration.
+        stop_reason: "converged", "repeat" or "iteration_limit".
+        wall_s: seconds in all (planner runs, calibration and certificate).
+    """
+
+    plan: Plan
+    certificate: Certificate
+    uniform: Plan
+    history: tuple[Iteration, ...]
+    stop_reason: str
+    wall_s: float
+
+    @property
+    def certified(self) -> bool:
+        return self.certificate.certified
+
+
+def margins(plan: Plan, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    r"""The empirical margins of `plan`'s state rows on `samples` exact-LCP rollouts.
+
+    Returns:
+        `(d, violated)`: `d` `(samples, L, N+1)` with $d_{l,k} = a_l^\top(x_k - \bar x_k)$
+        (deviation from the plan's mean, the quantity a back-off must cover), and
+        `violated` `(samples,)` the joint violation of each rollout (as `verify` counts).
+    """
+    from ._verify import trajectories
+
+    tr = trajectories(plan, samples, seed)
+    G, _, _, _ = plan.task.constraint_arrays()
+    dx = tr["x"] - np.asarray(plan.x)[None]
+    return np.einsum("skn,ln->slk", dx, G), np.asarray(tr["violated"], dtype=bool)
+
+
+def quantile_backoffs(d: np.ndarray, levels: np.ndarray, active: np.ndarray) -> np.ndarray:
+    r"""`(L, N+1)` back-offs: the $(1 - \text{level})$ sample quantile of `d[:, l, k]` where
+    `active`, 0 elsewhere (the "higher" quantile: at most `level` of the samples exceed it)."""
+    out = np.zeros(active.shape)
+    for l, k in np.argwhere(active):
+        out[l, k] = np.quantile(d[:, l, k], 1.0 - levels[l, k], method="higher")
+    return out
+
+
+def _backoffs_of(plan: Plan) -> np.ndarray:
+    """`(L, N+1)` the back-offs `plan` was made with (its own, or the Gaussian ones)."""
+    from scipy.stats import norm
+
+    alloc = plan.risk_allocation
+    if alloc is not None and alloc.backoffs is not None:
+        return np.asarray(alloc.backoffs)
+    G, _, risk, active = plan.task.constraint_arrays()
+    state = alloc.state if alloc is not None else np.where(active, risk[:, None], 0.5)
+    S = np.asarray(plan.Sigma_x)
+    kappa = np.sqrt(np.clip(np.einsum("li,kij,lj->lk", G, S, G), 0.0, None))
+    return np.where(active, norm.isf(np.where(active, state, 0.5)) * kappa, 0.0)
+
+
+def predicted_scale(
+    plan: Plan, d: np.ndarray, risks: np.ndarray, level: float, bracket=(1e-3, 1e4)
+) -> float:
+    r"""The scale $\sigma$ at which the calibration samples `d` predict a joint violation
+    frequency of `level`, if every row keeps the slack it has beyond its back-off in `plan`
+    (a re-planned mean moves with its back-off where the row binds and stays where not)."""
+    G, b, _, active = plan.task.constraint_arrays()
+    margin = b[:, None] - (np.asarray(plan.x) @ G.T).T
+    excess = np.where(active, np.maximum(margin - _backoffs_of(plan), 0.0), np.inf)
+    ds = np.sort(d, axis=0)
+    n = d.shape[0]
+
+    def freq(scale: float) -> float:
+        q = np.minimum(scale * risks, 0.5)
+        idx = np.clip(np.ceil((1.0 - q) * (n - 1)).astype(int), 0, n - 1)
+        back = np.take_along_axis(ds, idx[None], axis=0)[0]
+        limit = np.where(active, back + excess, np.inf)
+        return float(np.mean(np.any(d > limit[None], axis=(1, 2))))
+
+    lo, hi = bracket
+    if freq(hi) <= level:
+        return hi
+    if freq(lo) > level:
+        return lo
+    for _ in range(40):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if freq(mid) <= level else (lo, mid)
+    return lo
+
+
+def _accept_level(delta: float, n_cal: int, n_cert: int) -> float:
+    spread = 1.96 * math.sqrt(delta * (1 - delta))
+    return delta - spread * (n_cal**-0.5 + n_cert**-0.5)
+
+
+def certify(
+    system: SDLCS,
+    task: Task,
+    *,
+    contact: Contact = "lcp",
+    time_limit: float | None = 20.0,
+    calibration_samples: int = 50_000,
+    calibration_seed: int = 1,
+    certificate_samples: int = 100_000,
+    certificate_seed: int = 1_000_003,
+    confidence: float = 0.95,
+    method: CertificateMethod = "clopper_pearson",
+    iterations: int = 6,
+    scale_tolerance: float = 1.25,
+    **planner_options: Any,
+) -> CertifyResult:
+    r"""Plan, calibrate on samples and certify on fresh ones (see the module docstring).
+
+    Arguments:
+        system, task: the problem (`task.delta` is the bound certified).
+        contact: the MIQPCC's contact form ("lcp", default, or "paper").
+        time_limit: solver seconds per planner run.
+        calibration_samples: rollouts per calibration.
+        calibration_seed: the first calibration seed; iteration j uses `calibration_seed + j`.
+        certificate_samples: rollouts of the certificate (the sequential check's budget).
+        certificate_seed: the certificate's seed; must not be a calibration seed.
+        confidence: the certificate's level.
+        method: "clopper_pearson" or "sequential".
+        iterations: the most planner runs after the uniform plan.
+        scale_tolerance: the bisection stops when the bracket on the scale is narrower.
+        planner_options: further `MIQPSettings` fields (e.g. `mip_gap`).
+
+    Returns:
+        A `CertifyResult`; `result.plan.certificate` is set only when it PASSes.
+    """
+    from .planners import MIQPCC
+
+    check_choice("contact", contact, CONTACT_FORMS)
+    check_choice("method", method, CERTIFICATE_METHODS)
+    for name, v in (
+        ("calibration_samples", calibration_samples),
+        ("certificate_samples", certificate_samples),
+        ("iterations", iterations),
+    ):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ValueError(f"{name}: expected a positive integer, got {v!r}")
+    if not scale_tolerance > 1:
+        raise ValueError(f"scale_tolerance: expected a number > 1, got {scale_tolerance!r}")
+    seeds = [calibration_seed + j for j in range(iterations + 1)]
+    if certificate_seed in seeds:
+        raise ValueError(
+            f"certificate_seed: {certificate_seed} is one of the calibration seeds "
+            f"{seeds[0]}..{seeds[-1]}: the certificate needs samples never used in selection"
+        )
+    t0 = time.perf_counter()
+    nc = system.nc
+    uniform_alloc = RiskAllocation.uniform(task, nc)
+    _, _, _, active = task.constraint_arrays()
+    level = _accept_level(task.delta, calibration_samples, certificate_samples)
+
+    def run(allocation, start, scale, seed) -> tuple[Plan | None, str, float]:
+        t = time.perf_counter()
+        planner = MIQPCC(
+            contact=contact,
+            time_limit=time_limit,
+            allocation=allocation,
+            warm_start=True if start is None else start,
+            **planner_options,
+        )
+        try:
+            return planner.plan(system, task), "planned", time.perf_counter() - t
+        except (InfeasibleError, NoIncumbentError) as exc:
+            return None, type(exc).__name__, time.perf_counter() - t
+
+    uniform, _, seconds = run(None, None, 1.0, seeds[0])
+    if uniform is None:
+        raise InfeasibleError("certify: the uniform (paper's) MIQPCC has no plan")
+    history: list[Iteration] = []
+    plan: Plan = uniform
+    lo, hi = 0.0, math.inf
+    best: Plan | None = None
+    best_p = math.inf
+    fallback, fallback_p = uniform, math.inf
+    stop = "iteration_limit"
+    used_seeds: list[int] = []
+    prev_z: np.ndarray | None = None
+    status, current_scale = "planned", None  # the uniform plan has Gaussian back-offs
+    for j in range(iterations + 1):
+        seed = seeds[j]
+        used_seeds.append(seed)
+        d, violated = margins(plan, calibration_samples, seed)
+        p_cal = float(np.mean(violated))
+        ok = p_cal <= level
+        changed = None if prev_z is None else int(np.count_nonzero(np.asarray(plan.z) != prev_z))
+        history.append(
+            Iteration(
+                scale=-1.0 if current_scale is None else current_scale,
+                seed=seed,
+                objective=plan.objective,
+                probability=p_cal,
+                accepted=ok,
+                modes_changed=changed,
+                status=status,
+                seconds=seconds,
+            )
+        )
+        if ok and plan.objective < (best.objective if best is not None else math.inf):
+            best, best_p = plan, p_cal
+        if p_cal < fallback_p:
+            fallback, fallback_p = plan, p_cal
+        if current_scale is not None:
+            if ok:
+                lo = max(lo, current_scale)
+            else:
+                hi = min(hi, current_scale)
+        if j == iterations:
+            break
+        if (lo > 0 and hi < math.inf and hi / lo <= scale_tolerance) or (
+            ok and current_scale is not None and p_cal >= 0.9 * level
+        ):
+            stop = "converged"
+            break
+        # the next scale: the calibration's prediction where it lies inside the bracket of
+        # measured scales; else a proportional step from the measured one
+        new = predicted_scale(plan, d, uniform_alloc.state, level)
+        if not lo < new < hi:
+            step = level / max(p_cal, 0.25 / calibration_samples)
+            base = 1.0 if current_scale is None else current_scale
+            new = base * (min(step, 4.0) if ok else 0.97 * step)
+            if not lo < new < hi:
+                new = (
+                    math.sqrt(lo * hi)
+                    if lo > 0 and hi < math.inf
+                    else (2.0 * lo if hi == math.inf else hi / 2.0)
+                )
+        levels = np.minimum(new * uniform_alloc.state, 0.5)
+        backoffs = np.where(active, quantile_backoffs(d, levels, active), 0.0)
+        candidate, status, seconds = run(uniform_alloc.with_backoffs(backoffs), plan, new, seed)
+        prev_z = np.asarray(plan.z)
+        if candidate is None:
+            # no plan: these back-offs are too strict, the scale must grow
+            lo = max(lo, new)
+            history.append(Iteration(new, seed, None, None, False, None, status, seconds))
+            continue
+        if (
+            current_scale is not None
+            and math.isclose(new, current_scale, rel_tol=1e-12)
+            and np.array_equal(np.asarray(candidate.z), prev_z)
+        ):
+            stop = "repeat"
+            break
+        plan, current_scale = candidate, new
+    chosen = best if best is not None else fallback
+    cert = _certificate(
+        chosen,
+        method,
+        certificate_samples,
+        certificate_seed,
+        confidence,
+        used_seeds,
+        calibration_samples,
+        len(history),
+        stop,
+    )
+    record = {
+        **chosen.settings,
+        "certify": {
+            "contact": contact,
+            "accept_level": level,
+            "chosen_probability": best_p if best is not None else fallback_p,
+            "history": [h.record() for h in history],
+        },
+    }
+    chosen = chosen.replace(settings=record, certificate=cert if cert.certified else None)
+    return CertifyResult(
+        plan=chosen,
+        certificate=cert,
+        uniform=uniform,
+        history=tuple(history),
+        stop_reason=stop,
+        wall_s=time.perf_counter() - t0,
+    )
+
+
+def _certificate(
+    plan: Plan,
+    method: CertificateMethod,
+    samples: int,
+    seed: int,
+    confidence: float,
+    calibration_seeds: list[int],
+    calibration_samples: int,
+    iterations: int,
+    stop: str,
+) -> Certificate:
+    """Verify `plan` once on the certificate seed (the only use of those samples)."""
+    from ._verify import check, verify
+
+    common: dict[str, Any] = dict(
+        seed=int(seed),
+        confidence=float(confidence),
+        delta=float(plan.task.delta),
+        calibration_seeds=tuple(calibration_seeds),
+        calibration_samples=int(calibration_samples),
+        iterations=int(iterations),
+        stop_reason=stop,
+    )
+    if method == "clopper_pearson":
+        rep = verify(plan, samples, seed=seed, confidence=confidence)
+        lo, hi = clopper_pearson(rep.violations, rep.samples, confidence)
+        return Certificate(
+            method=method,
+            samples=rep.samples,
+            violations=rep.violations,
+            interval=(lo, hi),
+            verdict="PASS" if hi <= plan.task.delta else "FAIL",
+            **common,
+        )
+    res = check(plan, confidence=confidence, max_samples=samples, seed=seed)
+    return Certificate(
+        method=method,
+        samples=res.samples,
+        violations=res.violations,
+        interval=res.ci,
+        verdict=res.verdict,
+        budget=samples,
+        **common,
+    )
+
+
+def recheck(plan: Plan) -> tuple[bool, str]:
+    """Re-run a certificate's own samples: `(same counts and verdict, message)`."""
+    cert = plan.certificate
+    if cert is None:
+        return False, "the plan has no certificate"
+    from ._verify import check, verify
+
+    if cert.method == "clopper_pearson":
+        rep = verify(plan, cert.samples, seed=cert.seed, confidence=cert.confidence)
+        n, k = rep.samples, rep.violations
+    else:
+        res = check(
+            plan,
+            confidence=cert.confidence,
+            max_samples=cert.budget or cert.samples,
+            seed=cert.seed,
+        )
+        n, k = res.samples, res.violations
+    same = n == cert.samples and k == cert.violations
+    msg = (
+        f"certificate re-checked: {k} violations in {n} samples (seed {cert.seed}), "
+        f"{'as recorded' if same else f'recorded {cert.violations} in {cert.samples}: MISMATCH'}"
+    )
+    return same, msg

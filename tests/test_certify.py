@@ -1,0 +1,244 @@
+"""Risk allocation as data, certified plans and their certificates (issue 14).
+
+The exact reference: a double integrator whose one contact channel never closes (y = 10,
+lambda = 0) under Gaussian noise, with two terminal rows on the position. Its state is exactly
+Gaussian with the covariance propagated below in numpy, so the joint violation probability of
+any plan is a sum of two normal tails (the rows exclude each other).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+import sdlcs_jax as sj
+from sdlcs_jax import systems
+from sdlcs_jax._certify import recheck
+from sdlcs_jax.planners.miqp import coefficients
+
+N, DELTA, LO, HI = 6, 0.1, 0.3, 1.0
+W = np.diag([1e-4, 4e-4])
+SIGMA0 = np.diag([1e-4, 1e-4])
+
+
+def _model(p):
+    A, B, C, g = sj.euler(
+        np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), np.zeros((2, 1)), 0.1
+    )
+    h = sj._lcs.jnp.stack([p["h"]])
+    return sj.lcs(A, B, C, np.zeros((1, 2)), np.zeros((1, 1)), np.ones((1, 1)), h, g)
+
+
+SYSTEM = sj.SDLCS(_model, {"h": 10.0}, {}, W=W, V=[[0.0]], name="far_double_integrator")
+TASK = sj.Task(
+    horizon=N,
+    dt=0.1,
+    x0=[0.0, 0.0],
+    Sigma0=SIGMA0,
+    Q=np.zeros((2, 2)),
+    R=[[1.0]],
+    constraints=[
+        sj.lower(0, LO, 2, DELTA / 4, "terminal", "pos_N_lower"),
+        sj.upper(0, HI, 2, DELTA / 4, "terminal", "pos_N_upper"),
+    ],
+    epsilon=0.01,
+    big_m=100.0,
+    lambda_u=[1.0],
+    delta=DELTA,
+)
+SETTINGS = dict(
+    contact="lcp",
+    time_limit=20.0,
+    calibration_samples=20_000,
+    certificate_samples=50_000,
+    calibration_seed=11,
+    certificate_seed=977,
+)
+
+
+def exact_probability(plan) -> float:
+    """P(pos_N < LO or pos_N > HI): the position's exact Gaussian law (numpy covariance)."""
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    S = SIGMA0
+    for _ in range(N):
+        S = A @ S @ A.T + W
+    m, s = float(plan.x[N, 0]), float(np.sqrt(S[0, 0]))
+    return float(norm.cdf((LO - m) / s) + norm.sf((HI - m) / s))
+
+
+@pytest.fixture(scope="module")
+def result():
+    return sj.certify(SYSTEM, TASK, **SETTINGS)
+
+
+def test_certified_plan_uses_its_budget_and_costs_less(result):
+    """The exact P of the certified plan sits just below Delta (the uniform plan's is Delta/4)
+    and its cost is below the uniform plan's; the certificate covers the exact P.
+    Mutants caught: back-offs not applied (P stays 0.025), no scale search, a certificate that
+    passes above Delta, a cost comparison that keeps the dearer plan."""
+    assert result.certified and result.plan.certificate == result.certificate
+    p_uniform, p = exact_probability(result.uniform), exact_probability(result.plan)
+    assert p_uniform == pytest.approx(DELTA / 4, rel=1e-6)
+    assert 0.8 * DELTA <= p <= DELTA
+    assert result.plan.objective < result.uniform.objective * 0.95
+    lo, hi = result.certificate.interval
+    assert hi <= DELTA and lo <= p <= hi
+    assert result.plan.risk_allocation is not None
+    assert result.plan.risk_allocation.backoffs is not None
+
+
+def test_certificate_seed_is_disjoint_and_checked(result):
+    c = result.certificate
+    assert c.seed == SETTINGS["certificate_seed"]
+    assert c.seed not in c.calibration_seeds
+    assert list(c.calibration_seeds) == [h.seed for h in result.history]
+    with pytest.raises(ValueError, match="certificate_seed"):
+        sj.certify(SYSTEM, TASK, **{**SETTINGS, "certificate_seed": 12})
+    with pytest.raises(ValueError, match="certificate.seed"):
+        dataclasses.replace(c, seed=c.calibration_seeds[0]).check(DELTA)
+
+
+def test_same_seeds_same_plan(result):
+    again = sj.certify(SYSTEM, TASK, **SETTINGS)
+    np.testing.assert_array_equal(np.asarray(again.plan.u), np.asarray(result.plan.u))
+    assert again.certificate == result.certificate
+    assert again.plan.risk_allocation == result.plan.risk_allocation
+
+
+def test_certificate_round_trip_tamper_and_recheck(result, tmp_path):
+    path = tmp_path / "certified.json"
+    sj.save_plan(result.plan, path)
+    data = json.loads(path.read_text())
+    assert data["format"] == "sdlcs-plan/2"
+    loaded = sj.load_plan(path)
+    assert loaded.certificate == result.certificate
+    assert loaded.risk_allocation == result.plan.risk_allocation
+    same, _ = recheck(loaded)
+    assert same
+    # a tampered count: the stored interval no longer matches -> the file is rejected
+    bad = json.loads(path.read_text())
+    bad["certificate"]["violations"] -= 100
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(sj.PlanFileError, match="certificate.interval"):
+        sj.load_plan(tmp_path / "bad.json")
+    # a consistent forgery (count, interval and verdict edited together) loads, but the
+    # re-check of its own samples finds the difference
+    c = result.certificate
+    k = c.violations - 100
+    forged = dataclasses.replace(
+        c, violations=k, interval=sj.clopper_pearson(k, c.samples, c.confidence)
+    )
+    same, message = recheck(result.plan.replace(certificate=forged))
+    assert not same and "MISMATCH" in message
+    # a PASS above Delta is rejected
+    bad = json.loads(path.read_text())
+    bad["certificate"]["delta"] = 0.05
+    (tmp_path / "bad2.json").write_text(json.dumps(bad))
+    with pytest.raises(sj.PlanFileError, match="certificate.delta"):
+        sj.load_plan(tmp_path / "bad2.json")
+
+
+@pytest.mark.parametrize(
+    ("name", "contact"),
+    [("cartpole_softwalls", "lcp"), ("sliding_box", "paper")],
+)
+def test_uniform_allocation_builds_the_same_constants(name, contact):
+    """The explicit uniform allocation gives the default problem, bit for bit."""
+    system, task = systems.get(name, 0.1)
+    default = coefficients(system, task, contact=contact)
+    given = coefficients(
+        system, task, contact=contact, allocation=sj.RiskAllocation.uniform(task, system.nc)
+    )
+    for f in dataclasses.fields(default):
+        a, b = getattr(default, f.name), getattr(given, f.name)
+        if isinstance(a, np.ndarray):
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), f.name
+
+
+def test_allocation_sets_each_constraint():
+    """Per-(row, step) risks and back-offs reach the constants (numpy reference), per-(k, i)
+    complementarity risks reach the no-contact band. Mutant caught: an allocation ignored
+    or read with rows and steps swapped."""
+    system, task = systems.get("sliding_box", 0.1)
+    G, b, risk, active = task.constraint_arrays()
+    u = sj.RiskAllocation.uniform(task, system.nc)
+    state = u.state * 0.9
+    state[0, 5] *= 0.3
+    comp = u.comp * 0.9
+    comp[3, 1] *= 0.3
+    coef = coefficients(system, task, contact="lcp", allocation=sj.RiskAllocation(state, comp))
+    expected = b[:, None] - norm.isf(np.where(active, state, 0.5)) * coef.kappa
+    np.testing.assert_allclose(coef.state_rhs[active], expected[active], rtol=1e-14)
+    np.testing.assert_allclose(
+        coef.free_lo, task.epsilon + norm.isf(comp) * coef.psi, rtol=1e-14, atol=0
+    )
+    backoffs = np.where(active, 0.01, 0.0)
+    coef = coefficients(system, task, allocation=u.with_backoffs(backoffs))
+    rhs = np.broadcast_to(b[:, None], active.shape)
+    np.testing.assert_array_equal(coef.state_rhs[active], rhs[active] - 0.01)
+
+
+def test_allocation_validation_names_the_field():
+    system, task = systems.get("sliding_box", 0.1)
+    u = sj.RiskAllocation.uniform(task, system.nc)
+    with pytest.raises(ValueError, match=r"a\.state: expected shape"):
+        sj.RiskAllocation(u.state[:, :-1], u.comp).check(task, system.nc, "a")
+    with pytest.raises(ValueError, match=r"a: the risks sum to"):
+        sj.RiskAllocation(u.state * 1.5, u.comp).check(task, system.nc, "a")
+    with pytest.raises(ValueError, match=r"a\.state\[0\]\[3\]: expected a risk"):
+        s = u.state.copy()
+        s[0, 3] = 0.0
+        sj.RiskAllocation(s, u.comp).check(task, system.nc, "a")
+    with pytest.raises(ValueError, match=r"a\.state\[1\]\[0\]: row 'x1_N_lower' does not apply"):
+        s = u.state * 0.5
+        s[1, 0] = 1e-3
+        sj.RiskAllocation(s, u.comp * 0.5).check(task, system.nc, "a")
+    with pytest.raises(ValueError, match=r"a\.comp\[0\]\[0\]"):
+        c = u.comp.copy()
+        c[0, 0] = 0.7
+        sj.RiskAllocation(u.state, c).check(task, system.nc, "a")
+
+
+def test_plan_file_allocation_validated(result, tmp_path):
+    path = tmp_path / "p.json"
+    sj.save_plan(result.plan, path)
+    data = json.loads(path.read_text())
+    data["risk_allocation"]["state"][0] = data["risk_allocation"]["state"][0][:-1]
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(sj.PlanFileError, match="risk_allocation.state"):
+        sj.load_plan(tmp_path / "bad.json")
+    # version 1 files know no such field
+    data = json.loads(path.read_text())
+    data["format"] = "sdlcs-plan/1"
+    (tmp_path / "v1.json").write_text(json.dumps(data))
+    with pytest.raises(sj.PlanFileError, match="unknown field"):
+        sj.load_plan(tmp_path / "v1.json")
+    # an uncertified, default plan is still written as version 1
+    plain = result.uniform
+    sj.save_plan(plain, tmp_path / "plain.json")
+    assert json.loads((tmp_path / "plain.json").read_text())["format"] == "sdlcs-plan/1"
+
+
+def test_cli_verify_shows_and_rechecks_the_certificate(result, tmp_path, capsys):
+    """`sdlcs verify` prints the certificate; --recheck-certificate re-runs its samples and
+    exits 1 on a forged count (consistent interval, so the file itself loads)."""
+    from sdlcs_jax._cli import main
+
+    path = tmp_path / "certified.json"
+    sj.save_plan(result.plan, path)
+    argv = ["verify", str(path), "--samples", "50000", "--recheck-certificate"]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "certificate certified: PASS (clopper_pearson)" in out and "as recorded" in out
+    data = json.loads(path.read_text())
+    c = data["certificate"]
+    c["violations"] -= 50
+    lo, hi = sj.clopper_pearson(c["violations"], c["samples"], c["confidence"])
+    c["interval"] = [lo, hi]
+    path.write_text(json.dumps(data))
+    assert main(argv) == 1
+    assert "MISMATCH" in capsys.readouterr().out

@@ -1,0 +1,156 @@
+"""Certified plans against the paper's uniform-Boole plans: every benchmark at every paper
+Delta, in each contact form.
+
+For each (system, Delta, contact): `sdlcs_jax.certify` (which plans the uniform plan first,
+calibrates on calibration seeds and certifies on the certificate seed); the uniform plan is
+verified on as many fresh samples with another independent seed. Recorded: both costs, both
+obtained P with 95 % Clopper-Pearson intervals, P / Delta, the loop's planner runs and stop
+reason, its wall and CPU seconds, and how much of it the planner took. The targets of issue
+14 (upper bound <= Delta; P >= 0.5 Delta; cost <= uniform; <= 60 s per certified plan) are
+evaluated per row.
+
+Writes benchmarks/results/certify.json (rewritten after every row). Usage:
+
+    python benchmarks/certify.py [--quick] [--systems NAME ...] [--contacts lcp paper]
+        [--samples N] [--paper-samples N] [--time-limit S] [--iterations K]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+from _machine import machine
+
+import sdlcs_jax as sj
+from sdlcs_jax import systems
+from sdlcs_jax.paper import LCP_VARIANT_TASK
+
+ROOT = Path(__file__).resolve().parents[1]
+UNIFORM_SEED = 5_000_011  # the uniform plan's evaluation: neither calibration nor certificate
+
+
+def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> dict:
+    task_options = LCP_VARIANT_TASK.get(name, {}) if contact == "lcp" else {}
+    system, task = systems.get(name, delta, **task_options)
+    t, c = time.perf_counter(), time.process_time()
+    try:
+        res = sj.certify(
+            system,
+            task,
+            contact=contact,
+            time_limit=time_limit,
+            iterations=iterations,
+            calibration_samples=cal_samples,
+            certificate_samples=samples,
+        )
+    except sj.PlanningError as exc:
+        return {"system": name, "delta": delta, "contact": contact, "error": str(exc)[:300]}
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    uni = sj.verify(res.uniform, samples, seed=UNIFORM_SEED, progress=False)
+    cert = res.certificate
+    planner_s = sum(h.seconds for h in res.history)
+    p = cert.probability
+    row = {
+        "system": name,
+        "delta": delta,
+        "contact": contact,
+        "uniform": {
+            "objective": res.uniform.objective,
+            "status": res.uniform.status,
+            "probability": uni.probability,
+            "ci": list(uni.ci),
+            "p_over_delta": uni.probability / delta,
+        },
+        "certified": {
+            "objective": res.plan.objective,
+            "status": res.plan.status,
+            "verdict": cert.verdict,
+            "probability": p,
+            "ci": list(cert.interval),
+            "p_over_delta": p / delta,
+            "iterations": cert.iterations,
+            "stop_reason": res.stop_reason,
+            "history": [h.record() for h in res.history],
+        },
+        "samples": samples,
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "planner_s": planner_s,
+        "loop_s": wall - planner_s,
+    }
+    row["targets"] = {
+        "upper_le_delta": cert.interval[1] <= delta,
+        "p_ge_half_delta": p >= 0.5 * delta,
+        "cost_le_uniform": res.plan.objective <= res.uniform.objective * (1 + 1e-9),
+        "wall_le_60s": wall <= 60.0,
+    }
+    return row
+
+
+def main() -> None:
+    sj.use_host_devices()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="two pairs, lcp, 1e5 samples")
+    ap.add_argument("--systems", nargs="+", default=list(systems.names()))
+    ap.add_argument("--contacts", nargs="+", default=["lcp", "paper"])
+    ap.add_argument("--samples", type=int, default=1_000_000)
+    ap.add_argument("--paper-samples", type=int, default=None, help="default: --samples")
+    ap.add_argument("--calibration-samples", type=int, default=50_000)
+    ap.add_argument("--time-limit", type=float, default=20.0)
+    ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "certify.json"))
+    args = ap.parse_args()
+    pairs = [(n, d) for n in args.systems for d in systems.benchmark(n).paper_deltas]
+    contacts = args.contacts
+    if args.quick:
+        pairs = [("cartpole_softwalls", 0.1), ("sliding_box", 0.1)]
+        contacts, args.samples, args.iterations, args.time_limit = ["lcp"], 100_000, 3, 10.0
+        args.out = str(Path(args.out).with_name("certify_quick.json"))
+    out = {
+        "machine": machine(jax=jax.__version__),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "settings": {
+            "time_limit": args.time_limit,
+            "iterations": args.iterations,
+            "calibration_samples": args.calibration_samples,
+            "confidence": 0.95,
+            "method": "clopper_pearson",
+        },
+        "runs": [],
+    }
+    for contact in contacts:
+        samples = args.paper_samples if contact == "paper" and args.paper_samples else args.samples
+        for name, delta in pairs:
+            r = one(
+                name,
+                delta,
+                contact,
+                samples,
+                args.time_limit,
+                args.iterations,
+                args.calibration_samples,
+            )
+            out["runs"].append(r)
+            if "error" in r:
+                print(f"{name:20s} {delta:<6g} {contact:<5} ERROR {r['error'][:80]}", flush=True)
+            else:
+                u, c = r["uniform"], r["certified"]
+                print(
+                    f"{name:20s} {delta:<6g} {contact:<5} uniform J {u['objective']:.4g} "
+                    f"P {u['probability']:.3g} | certified {c['verdict']} J {c['objective']:.4g} "
+                    f"P {c['probability']:.3g} [{c['ci'][0]:.3g}, {c['ci'][1]:.3g}] "
+                    f"P/D {c['p_over_delta']:.2f} it {c['iterations']} ({c['stop_reason']}) "
+                    f"{r['wall_s']:.0f} s",
+                    flush=True,
+                )
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

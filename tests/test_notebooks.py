@@ -149,6 +149,15 @@ sj.save_plan(plans["lcp", 0.1], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "0
 _numbers = dict(samples=SAMPLES, violations=reports["lcp", 0.1].violations,
                 replay_dev=reports["lcp", 0.1].replay_max_dev)
 """,
+    "05_certified_planning": """\
+import os as _os
+
+_last = sweep[-1]
+sj.save_plan(_last["result"].plan, _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "05.json"))
+_numbers = dict(delta=_last["delta"], p_certified=_last["p_certified"],
+                uniform_objective=_last["result"].uniform.objective,
+                rows=len(runs))
+""",
 }
 
 
@@ -197,6 +206,16 @@ def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
         check_plan_by_hand(plan)  # the planned block-wall plan, re-derived constraint by constraint
         assert got["violations"] == sj.verify(plan, got["samples"], seed=0).violations
         assert got["replay_dev"] < 1e-6  # contact="lcp" follows its plan
+    elif stem == "05_certified_planning":
+        # the certified plan: its certificate re-checks on its own samples, passes below
+        # Delta, and its exact Gaussian P (the notebook's integration) uses the budget
+        from sdlcs_jax._certify import recheck
+
+        plan = sj.load_plan(probe_dir / "05.json")
+        assert recheck(plan)[0] and plan.certificate.certified
+        assert plan.certificate.interval[1] <= got["delta"] == plan.task.delta
+        assert 0.5 * got["delta"] <= got["p_certified"] <= got["delta"]
+        assert plan.objective < got["uniform_objective"]
     else:
         raise AssertionError(f"no numbers checked for {stem}")
 
@@ -208,6 +227,7 @@ def test_notebooks_exist():
         "02_paper_reproduction.ipynb",
         "03_statistics.ipynb",
         "04_own_system.ipynb",
+        "05_certified_planning.ipynb",
     ):
         assert expected in names
 

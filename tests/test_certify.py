@@ -57,6 +57,7 @@ SETTINGS = dict(
     certificate_samples=50_000,
     calibration_seed=11,
     certificate_seed=977,
+    warm_start=False,  # no clock-cut first solve: the loop is then deterministic
 )
 
 
@@ -242,3 +243,24 @@ def test_cli_verify_shows_and_rechecks_the_certificate(result, tmp_path, capsys)
     path.write_text(json.dumps(data))
     assert main(argv) == 1
     assert "MISMATCH" in capsys.readouterr().out
+
+
+def test_cli_plan_certify_writes_only_a_certified_plan(result, tmp_path, monkeypatch, capsys):
+    """`sdlcs plan --certify`: a usage error for a method it cannot certify; exit 1 and no
+    file for a plan that fails its certificate; the certified plan written otherwise (the
+    loop itself is the library's, stubbed here with the fixture's result)."""
+    import sdlcs_jax._certify as certify_module
+    from sdlcs_jax._cli import main
+
+    out = tmp_path / "p.json"
+    base = ["plan", "sliding_box", "--delta", "0.1", "--certify", "-o", str(out)]
+    assert main([*base, "--method", "erm"]) == 2 and not out.exists()
+    failed = dataclasses.replace(
+        result, certificate=dataclasses.replace(result.certificate, verdict="FAIL")
+    )
+    monkeypatch.setattr(certify_module, "certify", lambda *a, **k: failed)
+    assert main(base) == 1 and not out.exists()
+    assert "not certified, no plan written" in capsys.readouterr().err
+    monkeypatch.setattr(certify_module, "certify", lambda *a, **k: result)
+    assert main(base) == 0
+    assert sj.load_plan(out).certificate == result.certificate

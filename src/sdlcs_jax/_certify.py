@@ -199,13 +199,22 @@ def certify(
         method: "clopper_pearson" or "sequential".
         iterations: the most planner runs after the uniform plan.
         scale_tolerance: the bisection stops when the bracket on the scale is narrower.
-        planner_options: further `MIQPSettings` fields (e.g. `mip_gap`).
+        planner_options: further `MIQPSettings` fields (e.g. `mip_gap`); `warm_start`
+            applies to the uniform plan (each re-plan starts from the previous plan).
+
+    Determinism: the same seeds give the same plan where every solve is deterministic.
+    SCIP is; a stage cut by a clock is not: the uniform plan's default warm start (a first
+    solve of `warm_start_time` seconds) and any solve that reaches `time_limit`. The
+    calibration samples follow the plan's content (`sample_key`), so a plan that differs in
+    its last digits draws other samples. For a reproducible loop pass `warm_start=False` on
+    problems solved to optimality within the limit.
 
     Returns:
         A `CertifyResult`; `result.plan.certificate` is set only when it PASSes.
     """
     from .planners import MIQPCC
 
+    first_start = planner_options.pop("warm_start", True)
     check_choice("contact", contact, CONTACT_FORMS)
     check_choice("method", method, CERTIFICATE_METHODS)
     for name, v in (
@@ -235,7 +244,7 @@ def certify(
             contact=contact,
             time_limit=time_limit,
             allocation=allocation,
-            warm_start=True if start is None else start,
+            warm_start=first_start if start is None else start,
             **planner_options,
         )
         try:

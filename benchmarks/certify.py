@@ -91,6 +91,40 @@ def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> d
     return row
 
 
+def table(path: str) -> str:
+    """The markdown table of a results file (docs/certify.md)."""
+    data = json.loads(Path(path).read_text())
+    lines = [
+        "| system | Delta | contact | uniform J | uniform P [95 % CI] | certified J | "
+        "certified P [95 % CI] | P/Delta | runs (stop) | wall / CPU s | targets missed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    names = {
+        "upper_le_delta": "upper > Delta",
+        "p_ge_half_delta": "P < Delta/2",
+        "cost_le_uniform": "cost > uniform",
+        "wall_le_60s": "> 60 s",
+    }
+    for r in data["runs"]:
+        if "error" in r:
+            lines.append(
+                f"| {r['system']} | {r['delta']:g} | {r['contact']} | error: "
+                f"{r['error'][:60]} |||||||"
+            )
+            continue
+        u, c = r["uniform"], r["certified"]
+        missed = ", ".join(v for k, v in names.items() if not r["targets"][k]) or "-"
+        lines.append(
+            f"| {r['system']} | {r['delta']:g} | {r['contact']} | {u['objective']:.4g} | "
+            f"{u['probability']:.3g} [{u['ci'][0]:.3g}, {u['ci'][1]:.3g}] | "
+            f"{c['objective']:.4g} | {c['verdict']} {c['probability']:.3g} "
+            f"[{c['ci'][0]:.3g}, {c['ci'][1]:.3g}] | {c['p_over_delta']:.2f} | "
+            f"{c['iterations']} ({c['stop_reason']}) | {r['wall_s']:.0f} / {r['cpu_s']:.0f} | "
+            f"{missed} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     sj.use_host_devices()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -103,7 +137,11 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=20.0)
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "certify.json"))
+    ap.add_argument("--table", action="store_true", help="print the table of --out and exit")
     args = ap.parse_args()
+    if args.table:
+        print(table(args.out))
+        return
     pairs = [(n, d) for n in args.systems for d in systems.benchmark(n).paper_deltas]
     contacts = args.contacts
     if args.quick:

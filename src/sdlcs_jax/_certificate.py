@@ -53,7 +53,8 @@ class Certificate:
         calibration_seeds: the seeds of every sample used to make the plan (disjoint from
             `seed`).
         calibration_samples: samples per calibration seed.
-        iterations: the planner runs of the loop.
+        iterations: the loop's steps: every calibrated plan (the uniform one included) and
+            every re-plan that found no plan (`CertifyResult.history`).
         stop_reason: why the loop stopped ("converged", "iteration_limit", ...).
         budget: the sequential check's sample budget (None for "clopper_pearson").
     """

@@ -303,7 +303,9 @@ def certify(
         # the next scale: the calibration's prediction where it lies inside the bracket of
         # measured scales; else a proportional step from the measured one
         new = predicted_scale(plan, d, uniform_alloc.state, level)
-        if not lo < new < hi:
+        if history[-1].objective is None or (len(history) > 1 and history[-2].objective is None):
+            new = 2.0 * lo if hi == math.inf else math.sqrt(lo * hi)  # after a re-plan failed
+        elif not lo < new < hi:
             step = level / max(p_cal, 0.25 / calibration_samples)
             base = 1.0 if current_scale is None else current_scale
             new = base * (min(step, 4.0) if ok else 0.97 * step)
@@ -321,6 +323,7 @@ def certify(
             # no plan: these back-offs are too strict, the scale must grow
             lo = max(lo, new)
             history.append(Iteration(new, seed, None, None, False, None, status, seconds))
+            status, seconds = "recalibrated", 0.0  # the same plan, calibrated again
             continue
         if (
             current_scale is not None

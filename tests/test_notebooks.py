@@ -166,6 +166,15 @@ sj.save_plan(_live["plan"], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "06.js
 _numbers = dict(samples=SAMPLES, margins=MARGINS, margin_p=margin[0.1], live_p=_live["p"],
                 dual=[dict(status=d["status"], left=d["left"]) for d in dual])
 """,
+    "05_certified_planning": """\
+import os as _os
+
+_last = sweep[-1]
+sj.save_plan(_last["result"].plan, _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "05.json"))
+_numbers = dict(delta=_last["delta"], p_certified=_last["p_certified"],
+                uniform_objective=_last["result"].uniform.objective,
+                rows=len(runs))
+""",
 }
 
 
@@ -244,6 +253,16 @@ def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
             assert p == sj.verify(paper, got["samples"], contact_model=f"margin:{m:g}").probability
         assert got["margin_p"][0] == 1.0 and got["margin_p"][-1] < 0.2  # exact: 1; 1.5 mm: ~0.07
         assert all(d["status"] in ("optimal", "time_limit") for d in got["dual"])
+    elif stem == "05_certified_planning":
+        # the certified plan: its certificate re-checks on its own samples, passes below
+        # Delta, and its exact Gaussian P (the notebook's integration) uses the budget
+        from sdlcs_jax._certify import recheck
+
+        plan = sj.load_plan(probe_dir / "05.json")
+        assert recheck(plan)[0] and plan.certificate.certified
+        assert plan.certificate.interval[1] <= got["delta"] == plan.task.delta
+        assert 0.5 * got["delta"] <= got["p_certified"] <= got["delta"]
+        assert plan.objective < got["uniform_objective"]
     else:
         raise AssertionError(f"no numbers checked for {stem}")
 
@@ -255,6 +274,7 @@ def test_notebooks_exist():
         "02_paper_reproduction.ipynb",
         "03_statistics.ipynb",
         "04_own_system.ipynb",
+        "05_certified_planning.ipynb",
     ):
         assert expected in names
 

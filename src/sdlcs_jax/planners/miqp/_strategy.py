@@ -198,7 +198,9 @@ def solve_miqp(
     t_start = time.perf_counter()
 
     # 1. constants and the Lemma-1 pre-check: no solver has run yet
-    coef = coefficients(system, task, contact=settings.contact, Sigma_x=Sigma_x)
+    coef = coefficients(
+        system, task, contact=settings.contact, Sigma_x=Sigma_x, allocation=settings.allocation
+    )
     if input_backoff is not None:
         coef = _backed_off(coef, np.asarray(input_backoff, dtype=np.float64))
     diagnosis = precheck(system, task, coef=coef)

@@ -1,6 +1,7 @@
 """The `sdlcs` command line: through main(argv) and one real subprocess run."""
 
 import argparse
+import io
 import json
 import os
 import re
@@ -280,8 +281,14 @@ def test_plan_unknown_system(capsys, tmp_path):
     "extra, option, message",
     [
         (["--delta", "0.9"], "--delta", "expected a probability in (0, 0.5], got 0.9"),
-        (["--time-limit", "-1"], "--time-limit", "expected a positive number of seconds, got -1"),
-        (["--time-limit", "soon"], "--time-limit", "expected a positive number of seconds"),
+        (
+            ["--time-limit", "-1"],
+            "--time-limit",
+            "expected a positive number of seconds or 'none', got -1",
+        ),
+        (["--time-limit", "0"], "--time-limit", "expected a positive number of seconds or 'n"),
+        (["--time-limit", "soon"], "--time-limit", "expected a positive number of seconds or"),
+        (["--time-limit", "nan"], "--time-limit", "expected a positive number of seconds or"),
         (["--method", "ccc", "--delta-z", "0.3"], "--delta-z", "expected a number in [0.5, 1)"),
         (["--mip-gap", "1"], "--mip-gap", "expected a relative gap in [0, 1), got 1"),
         (["--horizon", "1000000"], "--horizon", "expected a positive integer at most 100000"),
@@ -332,10 +339,20 @@ def test_plan_value_error_from_planner_is_usage_error(monkeypatch, capsys, tmp_p
     assert not out.exists()
 
 
-def test_plan_cartpole_writes_a_loadable_plan(capsys, tmp_path):
+def test_plan_cartpole_writes_a_loadable_plan(capfd, tmp_path):
+    """Default `sdlcs plan`: the 60 s limit applied, no solver log (SCIP writes to the file
+    descriptor, hence capfd), no progress on a stderr that is no terminal, one summary line.
+
+    Catches: no default limit (runs without end), verbose logs by default, progress printed to
+    a file or pipe, a missing or repeated summary line.
+    """
     out = tmp_path / "tmp.json"
     assert main(["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(out)]) == 0
-    summary = capsys.readouterr().out
+    captured = capfd.readouterr()
+    summary = captured.out
+    assert summary.count("\n") == 1 and "SCIP Status" not in summary, summary
+    assert captured.err == ""
+    assert load_plan(out).settings["time_limit"] == 60.0
     plan = load_plan(out)
     assert plan.system.name == "cartpole_softwalls" and plan.method == "miqpcc"
     assert plan.task.delta == 0.5 and plan.status == "optimal"
@@ -508,3 +525,37 @@ def test_check_needs_a_delta_for_unpromised_methods(tmp_path, capsys):
     assert f"{toml}: check[0]: a 'erm' plan promises no violation probability" in err
     toml.write_text(toml.read_text() + 'delta = 0.2\nevents = "terminal"\n')
     assert main(["check", str(toml), "--quiet"]) == 0
+
+
+class _Terminal(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_plan_progress_on_a_terminal_and_no_limit(capfd, monkeypatch, tmp_path):
+    """On a terminal: progress lines (elapsed, incumbent, bound, gap) rewritten in place with
+    \\r and cleared before the summary; `--time-limit none` plans without a limit.
+
+    Catches: progress missing on a terminal, a progress line left behind, "none" not parsed
+    as no limit.
+    """
+    terminal = _Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    out = tmp_path / "p.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--time-limit", "none", "-o", str(out)]
+    assert main(argv) == 0
+    err = terminal.getvalue()
+    assert err.startswith("\rsdlcs plan: ") and "incumbent" in err and "gap" in err
+    assert "bound" in err and err.endswith("\r") and err.rsplit("\r", 2)[-2].strip() == ""
+    assert capfd.readouterr().out.count("\n") == 1
+    assert load_plan(out).settings["time_limit"] is None
+
+
+def test_plan_verbose_shows_the_solver_log(capfd, tmp_path):
+    """Catches: --verbose not reaching the solver (its log is the only way to see it)."""
+    out = tmp_path / "p.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--verbose", "-o", str(out)]
+    assert main(argv) == 0
+    captured = capfd.readouterr()
+    assert "SCIP Status" in captured.out and "presolving" in captured.out
+    assert captured.out.rstrip().splitlines()[-1].startswith(f"{out}: miqpcc cartpole_softwalls")

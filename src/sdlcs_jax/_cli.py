@@ -6,6 +6,7 @@ import argparse
 import math
 import sys
 import textwrap
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -96,6 +97,15 @@ def _integer(what: str, lo: int, hi: int) -> Callable[[str], int]:
 _positive = _number("a positive number", lambda v: 0 < v < math.inf)
 _seconds = _number("a positive number of seconds", lambda v: 0 < v < math.inf)
 _nonneg = _number("a non-negative number", lambda v: 0 <= v < math.inf)
+
+
+def _time_limit(text: str) -> float | None:
+    """Seconds, or "none" for no limit (sdlcs plan)."""
+    if text.strip().lower() == "none":
+        return None
+    return _number("a positive number of seconds or 'none'", lambda v: 0 < v < math.inf)(text)
+
+
 _delta = _number("a probability in (0, 0.5]", lambda v: 0 < v <= 0.5)
 _unit = _number("a number in (0, 1)", lambda v: 0 < v < 1)
 _gap = _number("a relative gap in [0, 1)", lambda v: 0 <= v < 1)
@@ -144,7 +154,14 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("--delta", type=_delta, required=True, help="joint violation probability")
     pl.add_argument("--method", default="miqpcc", choices=METHODS)
     pl.add_argument("--solver", default="SCIP", help="cvxpy MIQP solver (default SCIP)")
-    pl.add_argument("--time-limit", type=_seconds, default=None, help="solver time limit [s]")
+    pl.add_argument(
+        "--time-limit",
+        type=_time_limit,
+        default=60.0,
+        metavar="SECONDS",
+        help="solver time limit in all (default 60, as paper-plans; 'none': no limit); at the "
+        "limit the best plan found is written with its gap (status time_limit)",
+    )
     pl.add_argument("--mip-gap", type=_gap, default=1e-4, help="relative MIP gap (1e-4)")
     pl.add_argument("--beta", type=_nonneg, default=1e3, help="ERM weight (erm, ccc)")
     pl.add_argument(
@@ -178,7 +195,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     pl.add_argument("--horizon", type=_horizon, default=None, help="override the horizon N")
     pl.add_argument("-o", "--output", required=True, help="plan file to write")
-    pl.add_argument("--quiet", action="store_true", help="no solver output, no summary line")
+    pl.add_argument(
+        "--quiet", action="store_true", help="no progress and no summary line (errors only)"
+    )
+    pl.add_argument(
+        "--verbose", action="store_true", help="the solvers' own logs (CVXPY, SCIP) on stdout"
+    )
 
     ve = add(
         "verify",
@@ -461,14 +483,18 @@ def _cmd_plan(args) -> int:
             delta_z=args.delta_z,
             contact=args.contact,
             sigma_x=args.sigma_x,
-            verbose=not args.quiet,
+            verbose=args.verbose,
+            **_plan_progress(args),
         )
     except PlanningError as exc:
         # the message carries the pre-check's summary (`exc.diagnosis` has every finding)
+        _ProgressLine.close(args)
         print(f"sdlcs plan: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
     except ValueError as exc:  # a setting the option types above do not catch
         raise UsageError(str(exc)) from None
+    finally:
+        _ProgressLine.close(args)
     _write(save_plan, plan, args.output)
     if not args.quiet:
         print(
@@ -477,6 +503,45 @@ def _cmd_plan(args) -> int:
             f"time={plan.solve_time:.1f}s solver={plan.solver}"
         )
     return 0
+
+
+class _ProgressLine:
+    """One line on stderr, rewritten in place while the MIQP solver runs (a terminal only):
+    elapsed seconds, the incumbent's cost, the dual bound and the gap."""
+
+    def __init__(self, stream):
+        self.stream, self.start, self.width = stream, time.perf_counter(), 0
+
+    def __call__(self, p) -> None:
+        cost = "-" if not math.isfinite(p.incumbent) else f"{p.incumbent:.6g}"
+        bound = "-" if not math.isfinite(p.bound) else f"{p.bound:.6g}"
+        gap = "-" if not math.isfinite(p.gap) else f"{100 * p.gap:.2f} %"
+        text = (
+            f"sdlcs plan: {time.perf_counter() - self.start:6.1f} s  incumbent {cost}  "
+            f"bound {bound}  gap {gap}"
+        )
+        self.stream.write("\r" + text.ljust(self.width))
+        self.stream.flush()
+        self.width = len(text)
+
+    @staticmethod
+    def close(args) -> None:
+        line = getattr(args, "_progress_line", None)
+        if line is not None and line.width:
+            line.stream.write("\r" + " " * line.width + "\r")
+            line.stream.flush()
+            line.width = 0
+
+
+def _plan_progress(args) -> dict:
+    """The `progress` option of `sdlcs plan`: a line on stderr where it is a terminal (and
+    neither --quiet nor --verbose), else none (the MIQP planners only)."""
+    if args.quiet or args.verbose or args.method not in ("miqpcc", "nominal"):
+        return {}
+    if not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()):
+        return {}
+    args._progress_line = _ProgressLine(sys.stderr)
+    return {"progress": args._progress_line}
 
 
 def _verify_row(path: Path, plan, report) -> list[str]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import equinox as eqx
@@ -50,6 +51,9 @@ class MIQPSettings(eqx.Module):
             the MIP solver's point.
         verbose: the solver's log.
         options: passed to `cvxpy.Problem.solve` (e.g. `{"scip_params": {...}}`).
+        progress: called while SCIP solves with a `miqp.Progress` (elapsed seconds of the
+            current solve, incumbent cost, dual bound, gap) at each new incumbent and about
+            every half second; None: nothing (the other solvers ignore it).
     """
 
     solver: str = "SCIP"
@@ -63,6 +67,7 @@ class MIQPSettings(eqx.Module):
     polish: str | None = "CLARABEL"
     verbose: bool = False
     options: dict[str, Any] = eqx.field(default_factory=dict, converter=dict)
+    progress: Callable[[Any], None] | None = None
 
     def __check_init__(self):
         check_choice("contact", self.contact, CONTACT_FORMS)

@@ -28,6 +28,7 @@ _APPLIES: dict[str, tuple[Method, ...]] = {
     "mip_gap": ("miqpcc", "nominal"),
     "contact": ("miqpcc", "nominal"),
     "verbose": ("miqpcc", "nominal"),
+    "progress": ("miqpcc", "nominal"),
     "sigma_x": ("miqpcc",),
     "beta": ("erm", "ccc"),
     "delta_z": ("ccc",),
@@ -41,7 +42,7 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
         method: "miqpcc" (the paper's), "nominal", "erm" or "ccc".
         options: solver, time_limit, mip_gap (miqpcc, nominal); contact (miqpcc, nominal:
             "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); beta (erm, ccc);
-            delta_z (ccc); verbose (miqpcc, nominal). An option that does not apply to
+            delta_z (ccc); verbose, progress (miqpcc, nominal). An option that does not apply to
             `method` is ignored, except a covariance model for the nominal plan.
     """
     check_choice("method", method, METHODS)

@@ -83,7 +83,7 @@ def read_point(problem: cp.Problem, handles: Handles, info: SolveInfo) -> Solved
     if np.abs(zv - z).max(initial=0.0) > 1e-4:
         worst = float(np.abs(zv - z).max())
         raise PlanningError(f"{info.solver} returned non-integral modes (max {worst:.3g})")
-    return SolvedPoint(u=u, x=x, lam=lam, z=z, objective=float(problem.value))
+    return SolvedPoint(u=u, x=x, lam=lam, z=z, objective=float(problem.objective.value))
 
 
 def constraint_violation(

@@ -1,69 +1,298 @@
-"""cvxpy's SCIP interface plus a start solution (cvxpy's own SCIP interface ignores warm starts).
+r"""SCIP through PySCIPOpt directly, on cvxpy's public problem data, with a start solution,
+a progress callback and the solve's history.
 
-cvxpy runs a `Solver` instance as a custom solver when its name differs from the built-in
-ones; this subclass adds one step to cvxpy's `SCIP.solve_via_data`: the values of the
-problem's variables (set by the caller before `solve`) become a SCIP partial solution, which
-SCIP completes (the auxiliary cone variables) and uses as its first incumbent.
+The route is public on both sides: `cvxpy.Problem.get_problem_data("SCIP")` gives the conic
+data (the documented keys `c`, `A`, `b`, `dims`, `bool_vars_idx`, `int_vars_idx`,
+`lower_bounds`, `upper_bounds`, and `param_prob`, whose `var_id_to_col` places each variable
+of the problem in the stacked vector $x$, column-major); the model is made with PySCIPOpt's
+own API (`addVar`, `addCons`, `createPartialSol`/`addSol`, an `Eventhdlr`), in the same order
+as cvxpy's SCIP interface makes it, so SCIP's search is the same; the solution is written back
+through `Variable.value`. Nothing here calls a private cvxpy method: a cvxpy upgrade that
+changed the data's form would fail loudly (the returned point is checked against every
+constraint of the MIQPCC, `check_point`), not silently.
+
+Data convention (cvxpy's SCIP data): rows $[0, n_{eq})$ are $A_i x = b_i$, the next
+$n_{ineq}$ rows $A_i x \le b_i$, then each second-order cone of size $m$ is
+$t = b - A x$, $\|t_{1:}\| \le t_0$ (with $t$ as auxiliary variables, as cvxpy does).
 """
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable
 from typing import Any
 
+import cvxpy as cp
 import numpy as np
-from cvxpy.reductions.solvers import utilities
-from cvxpy.reductions.solvers.conic_solvers.scip_conif import SCIP
+import scipy.sparse as sp
 
-NAME = "SDLCS_SCIP_WARM"
+from ..._errors import PlanningError
+
+__all__ = ["INTEGRALITY_TOL", "Progress", "ScipRun", "solve_scip"]
+
+#: the largest distance from an integer accepted in a binary variable of SCIP's point
+INTEGRALITY_TOL = 1e-4
 
 
-class WarmSCIP(SCIP):
-    """SCIP through cvxpy, with the current variable values as a start solution.
+@dataclasses.dataclass(frozen=True)
+class Progress:
+    """A snapshot of a running solve: seconds, incumbent cost (inf: none yet), dual bound,
+    relative gap $|p - d| / |p|$ (inf where undefined)."""
 
-    `last_model` keeps the PySCIPOpt model of the latest solve: cvxpy raises `SolverError`
-    when SCIP stops at a limit without a solution, and the model still says why.
+    elapsed: float
+    incumbent: float
+    bound: float
+    gap: float
+
+
+@dataclasses.dataclass(frozen=True)
+class ScipRun:
+    """What one SCIP solve did: the model (for status and bounds), whether it has a point, the
+    incumbents found `(seconds, cost)` in order, the dual bound's improvements
+    `(seconds, bound)`, and whether SCIP accepted the start solution as its first incumbent.
     """
 
-    last_model = None
+    model: Any
+    has_point: bool
+    incumbents: tuple[tuple[float, float], ...]
+    bounds: tuple[tuple[float, float], ...]
+    start_accepted: bool | None
 
-    def name(self) -> str:
-        return NAME
 
-    def apply(self, problem):
-        data, inv_data = super().apply(problem)
-        data["init_value"] = utilities.stack_vals(problem.variables, np.nan)
-        return data, inv_data
+def _gap(primal: float, dual: float) -> float:
+    if not (np.isfinite(primal) and np.isfinite(dual)) or abs(primal) >= 1e19:
+        return float("inf")
+    diff = abs(primal - dual)
+    if diff <= 1e-12 * max(1.0, abs(primal)):
+        return 0.0
+    return float(diff / abs(primal)) if primal != 0 else float("inf")
 
-    def solve_via_data(
-        self,
-        data: dict[str, Any],
-        warm_start: bool,
-        verbose: bool,
-        solver_opts: dict[str, Any],
-        solver_cache: dict | None = None,
-    ):
-        from pyscipopt import SCIP_PARAMEMPHASIS, SCIP_PARAMSETTING
-        from pyscipopt.scip import Model
 
-        solver_opts = dict(solver_opts)
-        emphasis = solver_opts.pop("scip_emphasis", None)
-        heuristics = solver_opts.pop("scip_heuristics", None)
-        model = Model()
-        model.redirectOutput()
-        A, b, c, dims = self._define_data(data)
-        variables = self._create_variables(model, data, c)
-        constraints = self._add_constraints(model, variables, A, b, dims)
-        if emphasis is not None:
-            model.setEmphasis(getattr(SCIP_PARAMEMPHASIS, emphasis.upper()))
-        if heuristics is not None:
-            model.setHeuristics(getattr(SCIP_PARAMSETTING, heuristics.upper()))
-        self._set_params(model, verbose, solver_opts, data, dims)
-        init = np.asarray(data.get("init_value", ()), dtype=np.float64)
-        if warm_start and init.size and np.any(np.isfinite(init)):
-            sol = model.createPartialSol()
-            for var, value in zip(variables, init, strict=False):
-                if np.isfinite(value):
-                    model.setSolVal(sol, var, float(value))
-            model.addSol(sol)
-        self.last_model = model
-        return self._solve(model, variables, constraints, data, dims)
+def _finite(value: float) -> float:
+    """SCIP's +-1e20 (no solution, no bound) as +-inf."""
+    value = float(value)
+    return value if abs(value) < 1e19 else float(np.copysign(np.inf, value))
+
+
+def _event_handler(progress: Callable[[Progress], None] | None, every: float):
+    """A PySCIPOpt event handler recording incumbents and bounds (and calling `progress` at
+    most every `every` seconds, and at each new incumbent)."""
+    from pyscipopt import SCIP_EVENTTYPE, Eventhdlr
+
+    class _Recorder(Eventhdlr):
+        def __init__(self):
+            self.incumbents: list[tuple[float, float]] = []
+            self.bounds: list[tuple[float, float]] = []
+            self.last_report = -np.inf
+
+        def eventinit(self):
+            for kind in (
+                SCIP_EVENTTYPE.BESTSOLFOUND,
+                SCIP_EVENTTYPE.NODESOLVED,
+                SCIP_EVENTTYPE.DUALBOUNDIMPROVED,
+            ):
+                self.model.catchEvent(kind, self)
+
+        def eventexit(self):
+            for kind in (
+                SCIP_EVENTTYPE.BESTSOLFOUND,
+                SCIP_EVENTTYPE.NODESOLVED,
+                SCIP_EVENTTYPE.DUALBOUNDIMPROVED,
+            ):
+                self.model.dropEvent(kind, self)
+
+        def eventexec(self, event):
+            m = self.model
+            now = float(m.getSolvingTime())
+            new_sol = event.getType() == SCIP_EVENTTYPE.BESTSOLFOUND
+            primal = _finite(m.getSolObjVal(m.getBestSol())) if m.getNSols() else np.inf
+            if new_sol and np.isfinite(primal):
+                self.incumbents.append((now, primal))
+            dual = _finite(m.getDualbound())
+            if np.isfinite(dual) and (not self.bounds or dual > self.bounds[-1][1]):
+                self.bounds.append((now, dual))
+            if progress is not None and (new_sol or now - self.last_report >= every):
+                self.last_report = now
+                progress(Progress(now, primal, dual, _gap(primal, dual)))
+            return {}
+
+    return _Recorder()
+
+
+def _add_model(model, data: dict[str, Any]) -> list:
+    """The variables and constraints of cvxpy's SCIP data in `model` (cvxpy's order)."""
+    from pyscipopt import quicksum
+
+    c = np.asarray(data["c"], dtype=np.float64)
+    A = sp.csr_matrix(data["A"])
+    b = np.asarray(data["b"], dtype=np.float64)
+    dims = data["dims"]
+    binary = {int(i) for i in data.get("bool_vars_idx", ())}
+    integer = {int(i) for i in data.get("int_vars_idx", ())}
+    lb, ub = data.get("lower_bounds"), data.get("upper_bounds")
+    variables = []
+    for n, obj in enumerate(c):
+        lo: float | None
+        hi: float | None
+        if n in binary:
+            vtype, lo, hi = "B", 0.0, 1.0
+        else:
+            vtype = "I" if n in integer else "C"
+            lo = None if lb is None or not np.isfinite(lb[n]) else float(lb[n])
+            hi = None if ub is None or not np.isfinite(ub[n]) else float(ub[n])
+        variables.append(model.addVar(name=f"x_{n}", vtype=vtype, lb=lo, ub=hi, obj=float(obj)))
+
+    def row(i: int):
+        lo, hi = A.indptr[i], A.indptr[i + 1]
+        return quicksum(
+            float(a) * variables[j] for a, j in zip(A.data[lo:hi], A.indices[lo:hi], strict=True)
+        )
+
+    n_eq, n_le = int(dims.zero), int(dims.nonneg)
+    for i in range(n_eq):
+        if A.indptr[i + 1] > A.indptr[i]:
+            model.addCons(row(i) == float(b[i]))
+    for i in range(n_eq, n_eq + n_le):
+        if A.indptr[i + 1] > A.indptr[i]:
+            model.addCons(row(i) <= float(b[i]))
+    start = n_eq + n_le
+    for size in dims.soc:
+        rows = range(start, start + int(size))
+        t = [
+            model.addVar(name=f"soc_t_{i}", vtype="C", lb=0 if k == 0 else None, ub=None, obj=0)
+            for k, i in enumerate(rows)
+        ]
+        for k, i in enumerate(rows):
+            model.addCons(t[k] == float(b[i]) - row(i))
+        model.addCons(quicksum(v * v for v in t[1:]) <= t[0] * t[0])
+        start += int(size)
+    if dims.exp or dims.psd or getattr(dims, "p3d", ()):
+        raise ValueError("solve_scip: only linear and second-order cone constraints")
+    return variables
+
+
+def _integral(data: dict[str, Any]) -> set[int]:
+    return {int(i) for i in data.get("bool_vars_idx", ())} | {
+        int(i) for i in data.get("int_vars_idx", ())
+    }
+
+
+def _columns(data: dict[str, Any]) -> dict[int, int]:
+    return {int(k): int(v) for k, v in data["param_prob"].var_id_to_col.items()}
+
+
+def solve_scip(
+    problem: cp.Problem,
+    *,
+    time_limit: float | None,
+    mip_gap: float,
+    verbose: bool = False,
+    warm: bool = False,
+    options: dict[str, Any] | None = None,
+    progress: Callable[[Progress], None] | None = None,
+    progress_every: float = 0.5,
+) -> ScipRun:
+    """Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
+
+    Arguments:
+        problem: a cvxpy problem with linear and second-order cone constraints.
+        time_limit, mip_gap: SCIP's `limits/time` and `limits/gap`.
+        verbose: SCIP's log on stdout.
+        warm: the variables' current values are SCIP's start, a partial solution: SCIP's
+            `completesol` heuristic fixes its integer values (the modes), re-optimises the
+            continuous ones and completes the auxiliary variables; where that is feasible it
+            is SCIP's first incumbent (`ScipRun.start_accepted`), at a cost no higher than the
+            start's.
+        options: `{"scip_params": {...}}` (SCIP parameters), `scip_emphasis` (a
+            `SCIP_PARAMEMPHASIS` name), `scip_heuristics` (a `SCIP_PARAMSETTING` name), other
+            keys are SCIP parameters too.
+        progress: called with a `Progress` at each new incumbent and at most every
+            `progress_every` seconds while SCIP solves nodes.
+
+    Returns:
+        A `ScipRun`; the variables hold the best point where `has_point`.
+    """
+    from pyscipopt import SCIP_PARAMEMPHASIS, SCIP_PARAMSETTING, Model
+
+    data, _, _ = problem.get_problem_data(cp.SCIP)
+    model = Model()
+    model.hideOutput(not verbose)
+    variables = _add_model(model, data)
+    opts = dict(options or {})
+    emphasis = opts.pop("scip_emphasis", None)
+    heuristics = opts.pop("scip_heuristics", None)
+    if emphasis is not None:
+        model.setEmphasis(getattr(SCIP_PARAMEMPHASIS, str(emphasis).upper()))
+    if heuristics is not None:
+        model.setHeuristics(getattr(SCIP_PARAMSETTING, str(heuristics).upper()))
+    params: dict[str, Any] = {"limits/gap": float(mip_gap)}
+    if time_limit is not None:
+        params["limits/time"] = float(time_limit)
+    params.update(opts.pop("scip_params", {}))  # the caller's parameters win
+    params.update(opts)
+    try:
+        model.setParams(params)
+    except KeyError as err:
+        raise ValueError(f"SCIP parameters {sorted(params)}: {err}") from None
+
+    columns = _columns(data)
+    start: dict[int, float] = {}
+    if warm:
+        for var in problem.variables():
+            if var.value is None or var.id not in columns:
+                continue
+            values = np.asarray(var.value, dtype=np.float64).ravel(order="F")
+            col = columns[var.id]
+            start.update({col + k: float(v) for k, v in enumerate(values) if np.isfinite(v)})
+    if start:
+        sol = model.createPartialSol()
+        for col, given in start.items():
+            model.setSolVal(sol, variables[col], given)
+        model.addSol(sol)
+
+    recorder = _event_handler(progress, progress_every)
+    model.includeEventhdlr(recorder, "sdlcs_progress", "incumbents, bounds and progress")
+    model.optimize()
+    has_point = model.getNSols() > 0
+    start_accepted = None
+    if start:
+        start_accepted = _first_is_start(model, variables, start, _integral(data))
+    if has_point:
+        best = model.getBestSol()
+        x = np.array([model.getSolVal(best, v) for v in variables[: len(data["c"])]])
+        for var in problem.variables():
+            if var.id in columns:
+                col = columns[var.id]
+                value = x[col : col + var.size].reshape(var.shape, order="F")
+                if var.attributes["boolean"] or var.attributes["integer"]:
+                    # SCIP accepts integrality within its tolerance; cvxpy takes exact
+                    # integers (the modes are checked integral to 1e-4 first)
+                    worst = float(np.abs(value - np.round(value)).max(initial=0.0))
+                    if worst > INTEGRALITY_TOL:
+                        raise PlanningError(
+                            f"SCIP returned non-integral values of {var.name()} (max {worst:.3g})"
+                        )
+                    value = np.round(value)
+                var.value = value
+    return ScipRun(
+        model=model,
+        has_point=has_point,
+        incumbents=tuple(recorder.incumbents),
+        bounds=tuple(recorder.bounds),
+        start_accepted=start_accepted,
+    )
+
+
+def _first_is_start(model, variables, start: dict[int, float], integral: set[int]) -> bool:
+    """Whether SCIP's earliest stored solution has the start's integer values (the modes).
+
+    SCIP completes a partial solution with its `completesol` heuristic: the integer values
+    are fixed, the continuous ones re-optimised around the values given, so the completed
+    point keeps the start's modes at a cost no higher than the start's.
+    """
+    sols = model.getSols()
+    given = [(col, value) for col, value in start.items() if col in integral]
+    if not sols or not given:
+        return False
+    first = min(sols, key=model.getSolTime)
+    return all(abs(model.getSolVal(first, variables[col]) - value) <= 0.5 for col, value in given)

@@ -2,8 +2,9 @@
 
 It owns what differs between the solvers (the names of their time and gap options, how each
 reports its status, gap and dual bound) and maps the outcome to one vocabulary, `SolveInfo`:
-status "optimal", "time_limit", "infeasible", ... SCIP runs through `WarmSCIP`, which takes a
-start solution and keeps the model for the status when cvxpy raises.
+status "optimal", "time_limit", "infeasible", ... SCIP runs through PySCIPOpt directly on
+cvxpy's public problem data (`_scip.solve_scip`): a start solution, progress, the history of
+incumbents and bounds.
 """
 
 from __future__ import annotations
@@ -11,13 +12,14 @@ from __future__ import annotations
 import dataclasses
 import time
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import cvxpy as cp
 import numpy as np
 
 from ..._errors import PlanningError, SolverMissingError
-from ._scip import WarmSCIP
+from ._scip import Progress, solve_scip
 
 __all__ = ["MIQP_SOLVERS", "SolveInfo", "check_solver", "relative_gap", "solve"]
 
@@ -66,6 +68,14 @@ class SolveInfo:
     solver: str
     nodes: int | None = None
     dual_bound: float | None = None
+    #: whether the variables hold the solver's point
+    has_point: bool = False
+    #: (seconds, cost) of each new incumbent, and (seconds, bound) of each better dual bound,
+    #: in this solve's clock (SCIP only; empty for the other solvers)
+    incumbents: tuple[tuple[float, float], ...] = ()
+    bounds: tuple[tuple[float, float], ...] = ()
+    #: whether SCIP took the start as its first incumbent (None: no start, or not SCIP)
+    start_accepted: bool | None = None
 
 
 def _solver_options(name: str, time_limit: float | None, mip_gap: float) -> dict[str, Any]:
@@ -152,6 +162,7 @@ def solve(
     verbose: bool = False,
     warm: bool = False,
     options: dict[str, Any] | None = None,
+    progress: Callable[[Progress], None] | None = None,
 ) -> SolveInfo:
     """Solve a built problem with `solver`; map the outcome to a plan status.
 
@@ -163,13 +174,39 @@ def solve(
         verbose: the solver's log.
         warm: start from the variables' current values (SCIP: as a partial solution that
             SCIP completes; other solvers: cvxpy's `warm_start`).
-        options: passed to `problem.solve` (merged with the time/gap settings; for SCIP, a
-            `scip_params` dict is merged with the limits).
+        options: for SCIP, `scip_params` (a dict), `scip_emphasis`, `scip_heuristics`;
+            for the other solvers, passed to `problem.solve` (merged with the time/gap
+            settings).
+        progress: SCIP only: called with a `Progress` (elapsed, incumbent, bound, gap) at each
+            new incumbent and about every half second (the other solvers ignore it).
 
     Returns:
-        A `SolveInfo`. The caller reads `problem.status` for the point's availability.
+        A `SolveInfo`; `has_point` says whether the variables hold the solver's point.
     """
     name = check_solver(solver)
+    if name == "SCIP":
+        run = solve_scip(
+            problem,
+            time_limit=time_limit,
+            mip_gap=mip_gap,
+            verbose=verbose,
+            warm=warm,
+            options=options,
+            progress=progress,
+        )
+        status, gap, nodes, _, dual = _scip_status(run.model)
+        return SolveInfo(
+            status=status,
+            gap=gap,
+            solve_time=float(run.model.getSolvingTime()),
+            solver=name,
+            nodes=nodes,
+            dual_bound=dual,
+            has_point=run.has_point,
+            incumbents=run.incumbents,
+            bounds=run.bounds,
+            start_accepted=run.start_accepted,
+        )
     kwargs = _solver_options(name, time_limit, mip_gap)
     for key, value in (options or {}).items():
         if isinstance(value, dict) and isinstance(kwargs.get(key), dict):
@@ -177,44 +214,23 @@ def solve(
         else:
             kwargs[key] = value
     start = time.perf_counter()
-    scip = WarmSCIP() if name == "SCIP" else None
-    dual: float | None  # the dual bound (SCIP's; None for the other solvers)
     with warnings.catch_warnings():
         # cvxpy warns when a solver stops at a limit with an incumbent; the plan records it.
         warnings.filterwarnings(
             "ignore", message="Solution may be inaccurate", category=UserWarning
         )
         try:
-            problem.solve(
-                solver=scip if scip is not None else name,
-                warm_start=warm,
-                verbose=verbose,
-                **kwargs,
-            )
+            problem.solve(solver=name, warm_start=warm, verbose=verbose, **kwargs)
         except cp.error.SolverError as err:
-            model = scip.last_model if scip is not None else None
-            if model is None or model.getNSols() > 0:
-                raise PlanningError(f"{name} failed: {err}") from err
-            # SCIP stopped without a solution (a limit, or it proved infeasibility)
-            status, gap, nodes, primal, dual = _scip_status(model)
-            return SolveInfo(
-                status=status,
-                gap=gap,
-                solve_time=float(model.getSolvingTime()),
-                solver=name,
-                nodes=nodes,
-                dual_bound=dual,
-            )
+            raise PlanningError(f"{name} failed: {err}") from err
     wall = time.perf_counter() - start
     stats = problem.solver_stats
     solve_time = float(stats.solve_time) if stats and stats.solve_time is not None else wall
-    dual = None
-    if scip is not None:
-        status, gap, nodes, _, dual = _scip_status(scip.last_model)
-    else:
-        status = _generic_status(problem, time_limit)
-        gap = _generic_gap(problem, status, mip_gap)
-        nodes = None
+    status = _generic_status(problem, time_limit)
     return SolveInfo(
-        status=status, gap=gap, solve_time=solve_time, solver=name, nodes=nodes, dual_bound=dual
+        status=status,
+        gap=_generic_gap(problem, status, mip_gap),
+        solve_time=solve_time,
+        solver=name,
+        has_point=problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE),
     )

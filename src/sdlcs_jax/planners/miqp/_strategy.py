@@ -21,7 +21,6 @@ import json
 import time
 from typing import Any
 
-import cvxpy as cp
 import equinox as eqx
 import numpy as np
 
@@ -130,14 +129,13 @@ def _run(
         verbose=s.verbose,
         warm=start is not None,
         options=s.options,
+        progress=s.progress,
     )
     gap = info.gap if np.isfinite(info.gap) else None
     stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
     if info.status in ("infeasible", "infeasible_or_unbounded"):
         raise _infeasible(p.diagnosis, f"{p.solver}: the MIQPCC is infeasible ({info.status})")
-    has_point = problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and (
-        handles.u.value is not None
-    )
+    has_point = info.has_point and handles.u.value is not None
     return info, (read_point(problem, handles, info) if has_point else None), stats
 
 

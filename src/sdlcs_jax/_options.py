@@ -32,6 +32,12 @@ CONTACT_FORMS: tuple[Contact, ...] = get_args(Contact)
 SigmaX = Literal["paper", "modes"]
 SIGMA_X_MODES: tuple[SigmaX, ...] = get_args(SigmaX)
 
+#: The MIQP planner's first point: "solver" (a short first solve of the MIP solver, the
+#: default) or "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
+#: single mode flips; `planners/miqp/_first_point.py`).
+FirstPoint = Literal["solver", "erm"]
+FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
+
 #: The reading of Sigma_y (a task setting): see `sdlcs_jax.planners.sigma_y`.
 SigmaY = Literal["paper", "parametric", "full"]
 SIGMA_Y_MODES: tuple[SigmaY, ...] = get_args(SigmaY)

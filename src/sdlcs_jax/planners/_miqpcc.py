@@ -16,7 +16,16 @@ import equinox as eqx
 import numpy as np
 
 from .._lcs import SDLCS
-from .._options import CONTACT_FORMS, SIGMA_X_MODES, Contact, Method, SigmaX, check_choice
+from .._options import (
+    CONTACT_FORMS,
+    FIRST_POINTS,
+    SIGMA_X_MODES,
+    Contact,
+    FirstPoint,
+    Method,
+    SigmaX,
+    check_choice,
+)
 from .._plan import Plan
 from .._task import Task
 from ._interface import AbstractPlanner
@@ -42,6 +51,13 @@ class MIQPSettings(eqx.Module):
             from the incumbent. A `Plan`: its point (where feasible here) is the incumbent.
             False: one solve.
         warm_start_time: seconds of the first solve.
+        first_point: where the first incumbent of `warm_start=True` comes from: "solver"
+            (default: the first solve above) or "erm" (no MIP solver: the contact modes of
+            the ERM NLP, the convex QP with those modes fixed and a local search over single
+            mode flips for at most `first_point_time` seconds; the solver's first solve where
+            that finds no feasible point). Same optimum, found sooner on the dual
+            manipulators (docs/planner.md).
+        first_point_time: seconds of the "erm" local search.
         contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
             "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
             noise-free replay follows the plan; the contact mode's chance constraint is
@@ -63,6 +79,8 @@ class MIQPSettings(eqx.Module):
     tighten_rounds: int = 2
     warm_start: bool | Plan = True
     warm_start_time: float = 0.25
+    first_point: FirstPoint = "solver"
+    first_point_time: float = 1.0
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False
@@ -71,6 +89,12 @@ class MIQPSettings(eqx.Module):
 
     def __check_init__(self):
         check_choice("contact", self.contact, CONTACT_FORMS)
+        check_choice("first_point", self.first_point, FIRST_POINTS)
+        if not self.first_point_time >= 0:
+            raise ValueError(
+                f"first_point_time: expected a non-negative number of seconds, got "
+                f"{self.first_point_time!r}"
+            )
         if self.time_limit is not None and not self.time_limit > 0:
             raise ValueError(
                 f"time_limit: expected a positive number of seconds, got {self.time_limit!r}"

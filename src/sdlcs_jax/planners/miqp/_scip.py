@@ -57,6 +57,8 @@ class ScipRun:
     incumbents: tuple[tuple[float, float], ...]
     bounds: tuple[tuple[float, float], ...]
     start_accepted: bool | None
+    #: the best point's values by variable id (written into the variables unless restricted)
+    raw: dict[int, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 def _gap(primal: float, dual: float) -> float:
@@ -191,6 +193,7 @@ def solve_scip(
     options: dict[str, Any] | None = None,
     progress: Callable[[Progress], None] | None = None,
     progress_every: float = 0.5,
+    restrict: tuple[cp.Variable, np.ndarray] | None = None,
 ) -> ScipRun:
     """Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
 
@@ -208,6 +211,9 @@ def solve_scip(
             keys are SCIP parameters too.
         progress: called with a `Progress` at each new incumbent and at most every
             `progress_every` seconds while SCIP solves nodes.
+
+        restrict: `(variable, codes)` for a boolean variable: per entry 0 or 1 fixes it, -1
+            relaxes it to [0, 1], 2 keeps it binary (the relax-and-fix heuristic's sub-MIQPs).
 
     Returns:
         A `ScipRun`; the variables hold the best point where `has_point`.
@@ -236,6 +242,16 @@ def solve_scip(
         raise ValueError(f"SCIP parameters {sorted(params)}: {err}") from None
 
     columns = _columns(data)
+    if restrict is not None:
+        var, codes = restrict
+        flat = np.asarray(codes).ravel(order="F")
+        for k, code in enumerate(flat):
+            column = variables[columns[var.id] + k]
+            if code == -1:
+                model.chgVarType(column, "C")
+            elif code in (0, 1):
+                model.chgVarLb(column, float(code))
+                model.chgVarUb(column, float(code))
     start: dict[int, float] = {}
     if warm:
         for var in problem.variables():
@@ -257,6 +273,7 @@ def solve_scip(
     start_accepted = None
     if start:
         start_accepted = _first_is_start(model, variables, start, _integral(data))
+    raw: dict[int, np.ndarray] = {}
     if has_point:
         best = model.getBestSol()
         x = np.array([model.getSolVal(best, v) for v in variables[: len(data["c"])]])
@@ -264,6 +281,9 @@ def solve_scip(
             if var.id in columns:
                 col = columns[var.id]
                 value = x[col : col + var.size].reshape(var.shape, order="F")
+                raw[var.id] = value
+                if restrict is not None:
+                    continue  # relaxed binaries are not cvxpy values: `raw` only
                 if var.attributes["boolean"] or var.attributes["integer"]:
                     # SCIP accepts integrality within its tolerance; cvxpy takes exact
                     # integers (the modes are checked integral to 1e-4 first)
@@ -280,6 +300,7 @@ def solve_scip(
         incumbents=tuple(recorder.incumbents),
         bounds=tuple(recorder.bounds),
         start_accepted=start_accepted,
+        raw=raw,
     )
 
 

@@ -33,8 +33,10 @@ from ..._task import Task
 from .._miqpcc import MIQPSettings
 from ._build import build
 from ._coefficients import Coefficients, coefficients, with_cost_cutoff
+from ._first_point import first_point
 from ._point import SolvedPoint, check_point, polish, read_point, retrieve
 from ._precheck import Diagnosis, precheck
+from ._scip import Progress
 from ._solvers import SolveInfo, check_solver, relative_gap, solve
 from ._tighten import tighten
 
@@ -206,10 +208,23 @@ def solve_miqp(
     point: SolvedPoint | None = None
     incumbent: SolvedPoint | None = None
     used_plan = False
+    first_record: dict[str, Any] | None = None
     if isinstance(settings.warm_start, Plan):
         incumbent = _incumbent_from_plan(system, task, coef, settings.warm_start)
         used_plan = incumbent is not None
-    elif settings.warm_start:
+    elif settings.warm_start and settings.first_point == "erm":
+        incumbent, first_record = first_point(
+            system,
+            task,
+            coef,
+            budget=settings.first_point_time,
+            solver=settings.polish or "CLARABEL",
+        )
+        first_record["time_from_start"] = time.perf_counter() - t_start
+        if incumbent is not None and settings.progress is not None:
+            cost = incumbent.objective
+            settings.progress(Progress(first_record["time"], cost, -np.inf, np.inf))
+    if settings.warm_start is True and incumbent is None and not used_plan:
         first = settings.warm_start_time
         if settings.time_limit is not None:
             first = min(first, settings.time_limit)
@@ -252,6 +267,10 @@ def solve_miqp(
         used_plan=used_plan,
         seconds=time.perf_counter() - t_start,
     )
+    if first_record is not None:  # only where the option is taken: default records unchanged
+        record["first_point"] = settings.first_point
+        record["first_point_time"] = float(settings.first_point_time)
+        record["first_point_record"] = first_record
     return retrieve(
         system,
         task,

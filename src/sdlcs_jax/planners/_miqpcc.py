@@ -58,6 +58,9 @@ class MIQPSettings(eqx.Module):
             that finds no feasible point). Same optimum, found sooner on the dual
             manipulators (docs/planner.md).
         first_point_time: seconds of the "erm" local search.
+        conflict_cuts: add the conflict inequalities $\ell_a + \ell_b \le 1$ of the mode
+            pairs whose LP relaxation is infeasible with both fixed (SCIP only;
+            `planners/miqp/_conflicts.py`). Valid: the same optimum.
         contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
             "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
             noise-free replay follows the plan; the contact mode's chance constraint is
@@ -81,6 +84,7 @@ class MIQPSettings(eqx.Module):
     warm_start_time: float = 0.25
     first_point: FirstPoint = "solver"
     first_point_time: float = 1.0
+    conflict_cuts: bool = False
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False

@@ -194,8 +194,9 @@ def solve_scip(
     progress: Callable[[Progress], None] | None = None,
     progress_every: float = 0.5,
     restrict: tuple[cp.Variable, np.ndarray] | None = None,
+    cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
 ) -> ScipRun:
-    """Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
+    r"""Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
 
     Arguments:
         problem: a cvxpy problem with linear and second-order cone constraints.
@@ -213,7 +214,10 @@ def solve_scip(
             `progress_every` seconds while SCIP solves nodes.
 
         restrict: `(variable, codes)` for a boolean variable: per entry 0 or 1 fixes it, -1
-            relaxes it to [0, 1], 2 keeps it binary (the relax-and-fix heuristic's sub-MIQPs).
+            relaxes it to [0, 1], 2 keeps it binary.
+        cuts: `(variable, pairs)`: for a boolean matrix variable, each pair
+            `((k, i, v), (l, j, w))` adds $\ell_{ki} + \ell_{lj} \le 1$ with the literal
+            $\ell = z$ for value 1 and $1 - z$ for value 0 (`_conflicts`).
 
     Returns:
         A `ScipRun`; the variables hold the best point where `has_point`.
@@ -242,6 +246,18 @@ def solve_scip(
         raise ValueError(f"SCIP parameters {sorted(params)}: {err}") from None
 
     columns = _columns(data)
+    if cuts is not None:
+        var, pairs = cuts
+        rows = var.shape[0]
+
+        def literal(k: int, i: int, v: int):
+            column = variables[columns[var.id] + k + rows * i]  # column-major
+            return column if v == 1 else 1 - column
+
+        for (k, i, v), (l, j, w) in pairs:
+            model.addCons(
+                literal(k, i, v) + literal(l, j, w) <= 1, name=f"conflict_{k}_{i}_{l}_{j}"
+            )
     if restrict is not None:
         var, codes = restrict
         flat = np.asarray(codes).ravel(order="F")

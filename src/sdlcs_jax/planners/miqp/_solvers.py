@@ -163,6 +163,7 @@ def solve(
     warm: bool = False,
     options: dict[str, Any] | None = None,
     progress: Callable[[Progress], None] | None = None,
+    cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
 ) -> SolveInfo:
     """Solve a built problem with `solver`; map the outcome to a plan status.
 
@@ -179,6 +180,7 @@ def solve(
             settings).
         progress: SCIP only: called with a `Progress` (elapsed, incumbent, bound, gap) at each
             new incumbent and about every half second (the other solvers ignore it).
+        cuts: SCIP only: conflict inequalities on the modes (`solve_scip`).
 
     Returns:
         A `SolveInfo`; `has_point` says whether the variables hold the solver's point.
@@ -193,6 +195,7 @@ def solve(
             warm=warm,
             options=options,
             progress=progress,
+            cuts=cuts,
         )
         status, gap, nodes, _, dual = _scip_status(run.model)
         return SolveInfo(

@@ -33,6 +33,7 @@ from ..._task import Task
 from .._miqpcc import MIQPSettings
 from ._build import build
 from ._coefficients import Coefficients, coefficients, with_cost_cutoff
+from ._conflicts import conflicts
 from ._first_point import first_point
 from ._point import SolvedPoint, check_point, polish, read_point, retrieve
 from ._precheck import Diagnosis, precheck
@@ -119,6 +120,11 @@ def _run(
 ) -> tuple[SolveInfo, SolvedPoint | None, SolveStats]:
     """Build and solve once (from `start` where given); the point, if the solver has one."""
     problem, handles = build(p.system, p.task, coef)
+    cuts = None
+    if p.settings.conflict_cuts and p.solver == "SCIP":
+        found = conflicts(p.system, p.task, coef)
+        stats = stats.with_lps(found.lp_count)
+        cuts = (handles.z, found.pairs)
     if start is not None:
         handles.u.value, handles.x.value, handles.lam.value = start.u, start.x, start.lam
         handles.z.value = start.z.astype(np.float64)
@@ -132,6 +138,7 @@ def _run(
         warm=start is not None,
         options=s.options,
         progress=s.progress,
+        cuts=cuts,
     )
     gap = info.gap if np.isfinite(info.gap) else None
     stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
@@ -267,6 +274,8 @@ def solve_miqp(
         used_plan=used_plan,
         seconds=time.perf_counter() - t_start,
     )
+    if settings.conflict_cuts:  # only where the option is taken: default records unchanged
+        record["conflict_cuts"] = True
     if first_record is not None:  # only where the option is taken: default records unchanged
         record["first_point"] = settings.first_point
         record["first_point_time"] = float(settings.first_point_time)

@@ -6,7 +6,7 @@ Adds the key "timeline" to benchmarks/results/plan_time.json (the other keys, th
 `plan_time.py`, are kept). Usage:
 
     python benchmarks/plan_timeline.py [--time-limit 60] [--systems NAME ...]
-                                       [--strategies solver erm] [--quick]
+                                       [--strategies solver erm cplex] [--quick]
 
 `--quick`: the cartpole at Delta = 0.5 with a 10 s limit (a smoke test). Times are wall
 seconds from the call of `plan_miqpcc` (pre-check, tightening LPs, the ERM NLP and the QPs of
@@ -37,6 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]
 STRATEGIES = {
     "solver": dict(first_point="solver"),  # the default: SCIP's own 0.25 s first solve
     "erm": dict(first_point="erm"),
+    # the CPLEX Community Edition through cvxpy (pip install cplex), default settings
+    # otherwise; no progress reports, so only the final point is timed (`history`: False)
+    "cplex": dict(solver="CPLEX"),
 }
 
 
@@ -74,6 +77,7 @@ def run(name: str, delta: float, strategy: str, limit: float) -> dict:
         first_point_record=s.get("first_point_record"),
         incumbents=incumbents,
         bounds=bounds,
+        history=bool(incumbents),
     )
     if plan.status == "optimal" and s["dual_bound"] is not None:
         bounds.append((wall, min(float(s["dual_bound"]), plan.objective)))
@@ -133,7 +137,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-limit", type=float, default=60.0)
     parser.add_argument("--systems", nargs="*", default=None)
-    parser.add_argument("--strategies", nargs="*", default=list(STRATEGIES))
+    parser.add_argument(
+        "--strategies", nargs="*", default=["solver", "erm"], choices=list(STRATEGIES)
+    )
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/plan_time.json")
     args = parser.parse_args(argv)

@@ -225,7 +225,16 @@ def solve(
         try:
             problem.solve(solver=name, warm_start=warm, verbose=verbose, **kwargs)
         except cp.error.SolverError as err:
-            raise PlanningError(f"{name} failed: {err}") from err
+            if time_limit is None:
+                raise PlanningError(f"{name} failed: {err}") from err
+            # cvxpy raises when the solver returns no point; with a limit, the limit is the
+            # likely reason (the warm start's short first solve): no point, not a failure
+            return SolveInfo(
+                status="time_limit",
+                gap=float("inf"),
+                solve_time=time.perf_counter() - start,
+                solver=name,
+            )
     wall = time.perf_counter() - start
     stats = problem.solver_stats
     solve_time = float(stats.solve_time) if stats and stats.solve_time is not None else wall

@@ -152,11 +152,12 @@ def main(argv=None) -> int:
     if args.quick:
         problems, limit = [("cartpole_softwalls", 0.5)], 10.0
     systems.get("cartpole_softwalls")[0].sensitivities()  # JAX compiles once per process
+    host = machine(cvxpy=cp.__version__, pyscipopt=pyscipopt.__version__)  # load at start
     start = time.perf_counter()
     rows = [run(n, d, s, limit) for n, d in problems for s in args.strategies]
     summarise(rows)
     timeline = {
-        "machine": machine(cvxpy=cp.__version__, pyscipopt=pyscipopt.__version__),
+        "machine": host,
         "load_average_at_end": list(os.getloadavg()),
         "time_limit": limit,
         "strategies": {k: STRATEGIES[k] for k in args.strategies},

@@ -25,6 +25,7 @@ from ._point import retrieve as retrieve
 from ._precheck import Diagnosis as Diagnosis
 from ._precheck import Finding as Finding
 from ._precheck import precheck as precheck
+from ._scip import Progress as Progress
 from ._solvers import MIQP_SOLVERS as MIQP_SOLVERS
 from ._solvers import SolveInfo as SolveInfo
 from ._solvers import check_solver as check_solver

@@ -88,7 +88,7 @@ def modes_of(
 
 
 def _erm_modes(system: SDLCS, task: Task, beta: float) -> tuple[np.ndarray, np.ndarray] | None:
-    from .._baselines import ERM
+    from .. import ERM
 
     try:
         plan = ERM(beta=beta).plan(system, task)

@@ -37,6 +37,12 @@ SIGMA_X_MODES: tuple[SigmaX, ...] = get_args(SigmaX)
 Feedback = Literal["none", "lqr"]
 FEEDBACK_MODES: tuple[Feedback, ...] = get_args(Feedback)
 
+#: The MIQP planner's first point: "solver" (a short first solve of the MIP solver, the
+#: default) or "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
+#: single mode flips; `planners/miqp/_first_point.py`).
+FirstPoint = Literal["solver", "erm"]
+FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
+
 #: The reading of Sigma_y (a task setting): see `sdlcs_jax.planners.sigma_y`.
 SigmaY = Literal["paper", "parametric", "full"]
 SIGMA_Y_MODES: tuple[SigmaY, ...] = get_args(SigmaY)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import equinox as eqx
@@ -19,9 +20,11 @@ from .._lcs import SDLCS
 from .._options import (
     CONTACT_FORMS,
     FEEDBACK_MODES,
+    FIRST_POINTS,
     SIGMA_X_MODES,
     Contact,
     Feedback,
+    FirstPoint,
     Method,
     SigmaX,
     check_choice,
@@ -51,6 +54,16 @@ class MIQPSettings(eqx.Module):
             from the incumbent. A `Plan`: its point (where feasible here) is the incumbent.
             False: one solve.
         warm_start_time: seconds of the first solve.
+        first_point: where the first incumbent of `warm_start=True` comes from: "solver"
+            (default: the first solve above) or "erm" (no MIP solver: the contact modes of
+            the ERM NLP, the convex QP with those modes fixed and a local search over single
+            mode flips for at most `first_point_time` seconds; the solver's first solve where
+            that finds no feasible point). Same optimum, found sooner on the dual
+            manipulators (docs/planner.md).
+        first_point_time: seconds of the "erm" local search.
+        conflict_cuts: add the conflict inequalities $\ell_a + \ell_b \le 1$ of the mode
+            pairs whose LP relaxation is infeasible with both fixed (SCIP only;
+            `planners/miqp/_conflicts.py`). Valid: the same optimum.
         contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
             "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
             noise-free replay follows the plan; the contact mode's chance constraint is
@@ -63,6 +76,9 @@ class MIQPSettings(eqx.Module):
             (`sdlcs_jax.RiskAllocation`); None (default) is the paper's uniform Boole split.
             A plan made with any other allocation records it (`Plan.risk_allocation`).
         options: passed to `cvxpy.Problem.solve` (e.g. `{"scip_params": {...}}`).
+        progress: called while SCIP solves with a `miqp.Progress` (elapsed seconds of the
+            current solve, incumbent cost, dual bound, gap) at each new incumbent and about
+            every half second; None: nothing (the other solvers ignore it).
     """
 
     solver: str = "SCIP"
@@ -72,14 +88,24 @@ class MIQPSettings(eqx.Module):
     tighten_rounds: int = 2
     warm_start: bool | Plan = True
     warm_start_time: float = 0.25
+    first_point: FirstPoint = "solver"
+    first_point_time: float = 1.0
+    conflict_cuts: bool = False
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False
     allocation: RiskAllocation | None = None
     options: dict[str, Any] = eqx.field(default_factory=dict, converter=dict)
+    progress: Callable[[Any], None] | None = None
 
     def __check_init__(self):
         check_choice("contact", self.contact, CONTACT_FORMS)
+        check_choice("first_point", self.first_point, FIRST_POINTS)
+        if not self.first_point_time >= 0:
+            raise ValueError(
+                f"first_point_time: expected a non-negative number of seconds, got "
+                f"{self.first_point_time!r}"
+            )
         if self.time_limit is not None and not self.time_limit > 0:
             raise ValueError(
                 f"time_limit: expected a positive number of seconds, got {self.time_limit!r}"

@@ -23,7 +23,6 @@ import json
 import time
 from typing import Any
 
-import cvxpy as cp
 import equinox as eqx
 import numpy as np
 
@@ -36,8 +35,11 @@ from ..._task import Task
 from .._miqpcc import MIQPSettings
 from ._build import build
 from ._coefficients import Coefficients, coefficients, with_cost_cutoff
+from ._conflicts import conflicts
+from ._first_point import first_point
 from ._point import SolvedPoint, check_point, polish, read_point, retrieve
 from ._precheck import Diagnosis, precheck
+from ._scip import Progress
 from ._solvers import SolveInfo, check_solver, relative_gap, solve
 from ._tighten import tighten
 
@@ -120,6 +122,11 @@ def _run(
 ) -> tuple[SolveInfo, SolvedPoint | None, SolveStats]:
     """Build and solve once (from `start` where given); the point, if the solver has one."""
     problem, handles = build(p.system, p.task, coef)
+    cuts = None
+    if p.settings.conflict_cuts and p.solver == "SCIP":
+        found = conflicts(p.system, p.task, coef)
+        stats = stats.with_lps(found.lp_count)
+        cuts = (handles.z, found.pairs)
     if start is not None:
         handles.u.value, handles.x.value, handles.lam.value = start.u, start.x, start.lam
         handles.z.value = start.z.astype(np.float64)
@@ -132,14 +139,14 @@ def _run(
         verbose=s.verbose,
         warm=start is not None,
         options=s.options,
+        progress=s.progress,
+        cuts=cuts,
     )
     gap = info.gap if np.isfinite(info.gap) else None
     stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
     if info.status in ("infeasible", "infeasible_or_unbounded"):
         raise _infeasible(p.diagnosis, f"{p.solver}: the MIQPCC is infeasible ({info.status})")
-    has_point = problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) and (
-        handles.u.value is not None
-    )
+    has_point = info.has_point and handles.u.value is not None
     return info, (read_point(problem, handles, info) if has_point else None), stats
 
 
@@ -217,10 +224,23 @@ def solve_miqp(
     point: SolvedPoint | None = None
     incumbent: SolvedPoint | None = None
     used_plan = False
+    first_record: dict[str, Any] | None = None
     if isinstance(settings.warm_start, Plan):
         incumbent = _incumbent_from_plan(system, task, coef, settings.warm_start)
         used_plan = incumbent is not None
-    elif settings.warm_start:
+    elif settings.warm_start and settings.first_point == "erm":
+        incumbent, first_record = first_point(
+            system,
+            task,
+            coef,
+            budget=settings.first_point_time,
+            solver=settings.polish or "CLARABEL",
+        )
+        first_record["time_from_start"] = time.perf_counter() - t_start
+        if incumbent is not None and settings.progress is not None:
+            cost = incumbent.objective
+            settings.progress(Progress(first_record["time"], cost, -np.inf, np.inf))
+    if settings.warm_start is True and incumbent is None and not used_plan:
         first = settings.warm_start_time
         if settings.time_limit is not None:
             first = min(first, settings.time_limit)
@@ -263,6 +283,12 @@ def solve_miqp(
         used_plan=used_plan,
         seconds=time.perf_counter() - t_start,
     )
+    if settings.conflict_cuts:  # only where the option is taken: default records unchanged
+        record["conflict_cuts"] = True
+    if first_record is not None:  # only where the option is taken: default records unchanged
+        record["first_point"] = settings.first_point
+        record["first_point_time"] = float(settings.first_point_time)
+        record["first_point_record"] = first_record
     return retrieve(
         system,
         task,

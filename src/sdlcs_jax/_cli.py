@@ -34,11 +34,15 @@ Monte Carlo verification.
 Exit status: 0 all good; 1 a plan FAILS (verify) or a decided verdict differs from the
 expected one (check), or planning failed (plan); 2 unusable input (a malformed plan or checks
 file, an unknown system, a bad option); 3 undecided: a plan is INCONCLUSIVE (verify) or a check
-spent its budget without deciding where a decision was expected (check), and nothing failed.
+spent its budget without deciding where a decision was expected (check), and nothing failed;
+4 an internal error (a crash: never a verdict's status; one line on stderr, the traceback
+with --verbose, which every command takes).
 """
 
 #: Exit statuses (see DESCRIPTION).
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_UNDECIDED = 0, 1, 2, 3
+#: An unexpected exception (a bug or an environment failure): never a verdict's status.
+EXIT_CRASH = 4
 
 
 class UsageError(Exception):
@@ -122,6 +126,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--verbose", action="store_true", help="on an internal error, print the traceback"
+    )
+
     def add(name, help_, description):
         return sub.add_parser(
             name,
@@ -129,6 +138,8 @@ def _parser() -> argparse.ArgumentParser:
             description=textwrap.dedent(description),
             epilog=f"example:\n  {EXAMPLES[name]}",
             formatter_class=fmt,
+            parents=[common],
+            conflict_handler="resolve",  # a command may define its own --verbose
         )
 
     pl = add(
@@ -364,6 +375,18 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except Exception as exc:  # a crash: its own status, never a verdict's
+        if getattr(args, "verbose", False):
+            import traceback
+
+            traceback.print_exc()
+        line = str(exc).splitlines()[0] if str(exc) else ""
+        print(
+            f"sdlcs {args.command}: internal error: {type(exc).__name__}: {line}"
+            + ("" if getattr(args, "verbose", False) else " (--verbose for the traceback)"),
+            file=sys.stderr,
+        )
+        return EXIT_CRASH
 
 
 # --- helpers -------------------------------------------------------------------------------

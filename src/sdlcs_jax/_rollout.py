@@ -8,7 +8,8 @@ is sharded over `jax.devices()` with `jax.shard_map`.
 
 Randomness. Block `b` draws all its normals from `fold_in(key(seed), b)` (threefry bits,
 inverted exactly by `_normal.normal`): the numbers of sample `i` depend only on the seed and
-on `i`, never on the chunk size or the device count.
+on `i`, never on the chunk size or the device count. Block indices, sample counts and counts
+are int64 (`block_key` folds in the high word of a block past 2^32).
 
 Per-sample matrices. The model is evaluated per sample (`vmap(system.matrices)`), exactly as
 the physics says; only the entries that vary with the uncertain parameters are used per
@@ -216,10 +217,21 @@ def _vector(spec, mats, field: str, like) -> list:
 # --- one block ------------------------------------------------------------------------------
 
 
+def block_key(key, block):
+    """The key of block `block` (an int64 index): `fold_in(key, block)` for a block below 2^32
+    (`fold_in` takes uint32 data: bit-identical to the derivation of every stored number), and
+    for a block past it the low word folded in, then the high word."""
+    b = jnp.asarray(block, dtype=jnp.int64)
+    lo = (b & 0xFFFFFFFF).astype(jnp.uint32)
+    hi = (b >> 32).astype(jnp.uint32)
+    k = jax.random.fold_in(key, lo)
+    return lax.cond(hi == 0, lambda: k, lambda: jax.random.fold_in(k, hi))
+
+
 def _draw(spec: RolloutSpec, key, block):
     """All normals of a block, split into parameters, x0, w and v (sample axis last)."""
     R, lanes = spec.normals_per_sample, BLOCK
-    n = normal(jax.random.fold_in(key, block), (R, lanes))
+    n = normal(block_key(key, block), (R, lanes))
     nu_, r0 = len(spec.unc_names), spec.L0.shape[1]
     rw, rv, N = spec.Lw.shape[1], spec.Lv.shape[1], spec.horizon
     theta = n[:nu_]
@@ -279,7 +291,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     # F is fixed per sample over the horizon: its solver work (factorisations, minors) is
     # done once per block, outside the scan.
     lcp_state = spec.solver.init(_lcp_matrix(spec, mats))
-    lane = block * lanes + jnp.arange(lanes)
+    lane = jnp.asarray(block, dtype=jnp.int64) * lanes + jnp.arange(lanes, dtype=jnp.int64)
     valid = lane < n_total
     L = spec.G.shape[0]
     G = jnp.asarray(spec.G)
@@ -387,7 +399,8 @@ def _mesh() -> Mesh:
 
 
 def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
-    """A jitted `(key, first_block, dyn, n_total) -> Counts` summed over one chunk of blocks."""
+    """A jitted `(key, first_block, dyn, n_total) -> Counts` summed over one chunk of blocks
+    (`first_block` and `n_total` int64: counts past 2^31 samples)."""
     mesh = _mesh()
     ndev = mesh.devices.size
 
@@ -413,7 +426,7 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
 
     @jax.jit
     def run(key, first_block, dyn, n_total):
-        ids = first_block + jnp.arange(ndev * blocks_per_device, dtype=jnp.int32)
+        ids = first_block + jnp.arange(ndev * blocks_per_device, dtype=jnp.int64)
         counts = sharded(ids, key, dyn, n_total)
         return jax.tree.map(lambda v: jnp.sum(v, axis=0), counts)
 
@@ -423,4 +436,4 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
 @partial(jax.jit, static_argnums=0)
 def record_block(spec: RolloutSpec, key, block, dyn):
     """Trajectories of one block: `(counts, (x (N+1,nx,S), lam (N,nc,S), y, joint (S,)))`."""
-    return _block(spec, key, block, dyn, jnp.int32(2**31 - 1), record=True)
+    return _block(spec, key, block, dyn, jnp.int64(2**63 - 1), record=True)

@@ -289,14 +289,16 @@ class _Runner:
     do not depend on the lookahead; a stopped sequential check discards the chunks in flight.
     """
 
-    def __init__(self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1):
+    def __init__(
+        self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1, first_block=0
+    ):
         self.entry = _compiled(plan, events, solver, count, _blocks_per_device(chunk_size))
         self.spec = self.entry.spec
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
         self.key = sample_key(plan, seed)
         self.stops = tuple(int(n) for n in stops)
         self.lookahead = lookahead
-        self.next_block = 0
+        self.next_block = int(first_block)  # `done` counts from here (a block range: _cluster)
         self.pending: collections.deque = collections.deque()
         self.counts: _rollout.Counts | None = None
         self.compile_s = 0.0
@@ -312,7 +314,7 @@ class _Runner:
     def _dispatch(self, stop: int) -> None:
         import jax.numpy as jnp
 
-        args = (self.key, jnp.int32(self.next_block), self.dyn, jnp.int32(stop))
+        args = (self.key, jnp.int64(self.next_block), self.dyn, jnp.int64(stop))
         if self.entry.executable is None:
             t = time.perf_counter()
             self.entry.executable = self.entry.run.lower(*args).compile()
@@ -351,6 +353,7 @@ def verify(
     keep: int = 0,
     band_levels: tuple[float, ...] = (0.99, 0.999),
     progress: bool | None = None,
+    _runner=None,
 ) -> Report:
     r"""Estimate the probability that `plan` violates its task when the real system runs it.
 
@@ -370,13 +373,17 @@ def verify(
         keep: keep the first `keep` sampled trajectories (and quantile bands over them).
         band_levels: central probability mass of each band, e.g. 0.99 -> 0.5 % .. 99.5 %.
         progress: show a progress bar (default: when stderr is a terminal).
+        _runner: internal (`sdlcs_jax._cluster`): a `_Runner` subclass whose chunks are
+            counted elsewhere, e.g. on a Dask cluster.
 
     Returns:
         A `Report`.
     """
     _validate(samples, confidence, events)
     t0 = time.perf_counter()
-    runner = _Runner(plan, seed, events, solver, chunk_size, (samples,), count_solutions)
+    runner = (_runner or _Runner)(
+        plan, seed, events, solver, chunk_size, (samples,), count_solutions
+    )
     spec = runner.spec
     bar = _Progress(samples, f"verify {plan.system.name}", progress)
     while runner.done < samples:
@@ -498,6 +505,7 @@ def check(
     chunk_size: int | None = None,
     solver=None,
     progress: bool | None = None,
+    _runner=None,
 ) -> CheckResult:
     r"""Sequentially test $P(\text{violation}) \le \Delta$; stop as soon as it is decided.
 
@@ -518,8 +526,8 @@ def check(
             methods in `UNPROMISED_METHODS`).
         confidence: 1 - the error probability of a decision.
         max_samples: the sample budget.
-        seed, events, chunk_size, solver, progress: as for `verify` (the same seed gives the
-            same samples as `verify`: a check's samples are the first of verify's).
+        seed, events, chunk_size, solver, progress, _runner: as for `verify` (the same seed
+            gives the same samples as `verify`: a check's samples are the first of verify's).
 
     Returns:
         A `CheckResult` with the verdict, the interval at the stopping time, the looks taken
@@ -541,7 +549,7 @@ def check(
     test = SequentialTest(delta, confidence)
     looks = look_schedule(int(max_samples))
     t0 = time.perf_counter()
-    runner = _Runner(plan, seed, events, solver, chunk_size, looks, count=False)
+    runner = (_runner or _Runner)(plan, seed, events, solver, chunk_size, looks, count=False)
     bar = _Progress(max_samples, f"check {plan.system.name}", progress)
     decision, taken = None, 0
     while taken < len(looks):

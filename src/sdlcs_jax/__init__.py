@@ -11,6 +11,8 @@ from . import lcp as lcp  # noqa: E402
 from . import paper as paper  # noqa: E402
 from . import planners as planners  # noqa: E402
 from . import systems as systems  # noqa: E402
+from ._cluster import check_many as check_many  # noqa: E402
+from ._cluster import verify_many as verify_many  # noqa: E402
 from ._devices import use_host_devices as use_host_devices  # noqa: E402
 from ._errors import InfeasibleError as InfeasibleError  # noqa: E402
 from ._errors import NoIncumbentError as NoIncumbentError  # noqa: E402

@@ -233,6 +233,22 @@ def _parser() -> argparse.ArgumentParser:
         help="also write the HTML report of `sdlcs report` to DIR",
     )
     ve.add_argument("--quiet", action="store_true", help="no progress bars")
+    where = ve.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="count the samples on the Dask cluster of this scheduler, e.g. tls://host:8786 "
+        "(needs sdlcs_jax[cluster]; same numbers; see docs/cluster.md: never expose an "
+        "unsecured scheduler)",
+    )
+    where.add_argument(
+        "--local-cluster",
+        type=_integer("a positive number of workers", 1, 1024),
+        default=None,
+        metavar="N",
+        help="count the samples on a local Dask cluster of N worker processes (127.0.0.1 only)",
+    )
 
     rp = add(
         "report",
@@ -559,17 +575,19 @@ def _cmd_verify(args) -> int:
     plans = _load_all(files)  # everything validated before any work or output
     keep = _report_ready(args.report, args.samples) if args.report else {}
     rows, records, reports = [], [], []
-    for path, plan in zip(files, plans, strict=True):
-        report = verify(
-            plan,
-            args.samples,
-            args.seed,
-            confidence=args.confidence,
-            events=args.events,
-            count_solutions=args.count_solutions,
-            progress=_progress(args),
-            **keep,
-        )
+    settings = dict(
+        confidence=args.confidence,
+        events=args.events,
+        count_solutions=args.count_solutions,
+        progress=_progress(args),
+        **keep,
+    )
+    verified: Iterable
+    if args.scheduler or args.local_cluster:
+        verified = _verify_on_cluster(args, plans, settings)
+    else:
+        verified = (verify(plan, args.samples, args.seed, **settings) for plan in plans)
+    for path, plan, report in zip(files, plans, verified, strict=True):
         rows.append(_verify_row(path, plan, report))
         records.append(_result_record(path, plan, report, args.seed))
         reports.append(report)
@@ -602,6 +620,30 @@ def _cmd_verify(args) -> int:
     if any(r["verdict"] == FAIL for r in records):
         return EXIT_FAIL
     return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
+
+
+def _verify_on_cluster(args, plans, settings: dict) -> list:
+    """`verify_many` on the Dask scheduler of --scheduler, or a --local-cluster of N workers."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError(
+            "--scheduler and --local-cluster need dask.distributed: "
+            "pip install 'sdlcs_jax[cluster]'"
+        ) from None
+    from ._cluster import local_cluster, verify_many
+
+    cluster = local_cluster(args.local_cluster) if args.local_cluster else None
+    try:
+        try:
+            client = Client(cluster if cluster is not None else args.scheduler, timeout="20s")
+        except (OSError, ValueError, TypeError) as exc:
+            raise UsageError(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
+        with client:
+            return verify_many(plans, args.samples, args.seed, client=client, **settings)
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 def _report_ready(out_dir: str, samples: int) -> dict:

@@ -9,7 +9,7 @@ workers or the split (tests/test_cluster.py); a task lost with its worker is rec
 the scheduler elsewhere, and each task's result is counted once (one result per future).
 
 Security. Dask's wire protocol deserialises pickles: whoever reaches a scheduler can run code
-on every worker. `local_cluster` binds to 127.0.0.1 only and opens no dashboard; on a real
+on every worker. `local_cluster` binds every socket to 127.0.0.1 only; on a real
 cluster use TLS (`distributed.security.Security`, see docs/cluster.md). The tasks carry the
 plan as its validated JSON text (never a pickled `Plan`), and each worker validates it again
 (`plan_from_dict`) before it samples.
@@ -42,6 +42,10 @@ DEFAULT_TASK_SAMPLES = 256 * _rollout.BLOCK
 _COUNT_FIELDS = _rollout.Counts._fields
 _PLANS: collections.OrderedDict[str, Plan] = collections.OrderedDict()  # worker-side, by digest
 _PLANS_KEPT = 64
+_DEVICE_FLAG = "--xla_force_host_platform_device_count"
+#: In each process: tasks run, and compiles per compile-cache entry (plan structure).
+TASKS_RUN: collections.Counter[str] = collections.Counter()
+COMPILES: collections.Counter[int] = collections.Counter()
 
 
 def plan_text(plan: Plan) -> str:
@@ -93,6 +97,9 @@ def count_blocks(
     )
     while runner.done < stop - first * _rollout.BLOCK:
         runner.run_chunk()
+    TASKS_RUN["ranges"] += 1
+    if runner.compile_s > 0:
+        COMPILES[id(runner.entry)] += 1
     if runner.counts is None:
         raise AssertionError("count_blocks: no chunk was counted")
     return runner.counts, runner.compile_s, runner.sampling_s
@@ -328,9 +335,10 @@ def check_many(
 
 
 def local_cluster(n_workers: int, **kwargs):
-    """A `distributed.LocalCluster` of `n_workers` processes, one thread each, on 127.0.0.1 only
-    (scheduler and workers), no dashboard. Keyword arguments go to `LocalCluster`, except the
-    host, which stays the loopback address."""
+    """A `distributed.LocalCluster` of `n_workers` processes, one thread each, every socket on
+    127.0.0.1 only (scheduler, nannies, workers and their HTTP servers), one XLA device per
+    worker. Keyword arguments go to `LocalCluster` (`env` is added to the workers'
+    environment), except the host and the HTTP addresses, which stay on loopback."""
     try:
         from distributed import LocalCluster
     except ImportError as exc:  # pragma: no cover - the [cluster] extra is missing
@@ -338,11 +346,22 @@ def local_cluster(n_workers: int, **kwargs):
             "the cluster needs dask.distributed: pip install 'sdlcs_jax[cluster]'"
         ) from exc
     n = _int("n_workers", n_workers, 1)
-    for k in ("host", "ip"):
+    for k in ("host", "ip", "dashboard_address", "worker_dashboard_address"):
         if k in kwargs:
             raise ValueError(f"{k}: a local cluster binds to 127.0.0.1 only")
-    opts = dict(threads_per_worker=1, processes=True, dashboard_address=None, scheduler_port=0)
-    opts.update(kwargs)
+    # One XLA device per worker (a worker is a core): the device count that `use_host_devices`
+    # may have put into XLA_FLAGS for this process is not passed on.
+    flags = " ".join(
+        f for f in os.environ.get("XLA_FLAGS", "").split() if not f.startswith(_DEVICE_FLAG)
+    )
+    opts: dict[str, Any] = dict(
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address="127.0.0.1:0",  # its HTTP server (health, metrics) on loopback too
+        scheduler_port=0,
+    )
+    env = {"XLA_FLAGS": flags, **kwargs.pop("env", {})}
+    opts.update(kwargs, env=env)
     return LocalCluster(n_workers=n, host="127.0.0.1", **opts)
 
 

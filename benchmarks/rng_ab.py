@@ -1,0 +1,160 @@
+"""Cheaper random numbers? JAX's key implementations (threefry, the default; "rbg";
+"unsafe_rbg") and normals from 32 bits instead of 64, A/B in one process on the cartpole and
+the dual manipulators, with the verifier's own chunk runner on every device.
+
+Each variant runs the same chunk runner (`_rollout.chunk_counter`, the default 32 blocks per
+device) over the same blocks; only the key (or the normal generator) differs. The variants are
+alternated over `--rounds` rounds and the median throughput of each is reported, so that the
+machine's load (shared, noisy) hits them alike; the speed-ups are ratios to threefry measured
+in the same rounds. Also checked per variant: the counts of a run do not depend on the chunk
+size (blocks per call 1 vs 32) and the draws of a block are the same in and out of `jit`.
+
+Writes benchmarks/results/rng_ab.json. Usage:
+
+    python benchmarks/rng_ab.py [--quick] [--out PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from _machine import machine
+from rollout_throughput import benchmark_plan
+
+import sdlcs_jax as sj
+from sdlcs_jax import _normal, _rollout
+from sdlcs_jax._verify import sample_key
+
+ROOT = Path(__file__).resolve().parents[1]
+IMPLS = ("threefry2x32", "rbg", "unsafe_rbg")
+
+
+def normal_32(key, shape):
+    """Normals from 32 random bits each (u = (m + 1/2) 2^-32): half the bits, but the tails end
+    at |z| = 6.2 (P(|Z| > 6.2) = 5.6e-10 lost): NOT exact float64 tails, measured only."""
+    bits = jax.random.bits(key, shape, jnp.uint32).astype(jnp.float64)
+    return _normal.ndtri((bits + 0.5) * 2.0**-32)
+
+
+def _key(plan, impl: str):
+    """The plan's sample key (seed 0) re-made with another implementation, same seed data."""
+    base = sample_key(plan, 0)
+    if impl == "threefry2x32":
+        return base
+    seed = int(np.asarray(jax.random.key_data(base)).view(np.uint32)[-1])
+    return jax.random.key(seed, impl=impl)
+
+
+def _runner(spec, blocks_per_device: int):
+    return _rollout.chunk_counter(spec, blocks_per_device)  # a fresh jit: traced at lowering
+
+
+def _compiled(run, key, dyn, n_total, normal_fn=None):
+    args = (key, jnp.int64(0), dyn, jnp.int64(n_total))
+    saved = _rollout.normal
+    if normal_fn is not None:
+        _rollout.normal = normal_fn
+    try:
+        return run.lower(*args).compile()
+    finally:
+        _rollout.normal = saved
+
+
+def _throughput(exe, key, dyn, blocks: int, calls: int) -> tuple[float, int]:
+    """Rollouts/s over `calls` chunks of `blocks` blocks (one in flight ahead), violations."""
+    n_total = jnp.int64(2**62)
+    t = time.perf_counter()
+    outs = [exe(key, jnp.int64(i * blocks), dyn, n_total) for i in range(calls)]
+    viol = sum(int(o.violations) for o in outs)
+    return calls * blocks * _rollout.BLOCK / (time.perf_counter() - t), viol
+
+
+def _counts(exe, key, dyn, blocks: int, samples: int) -> tuple[int, ...]:
+    total, first = None, 0
+    while first * _rollout.BLOCK < samples:
+        c = exe(key, jnp.int64(first), dyn, jnp.int64(samples))
+        v = tuple(int(x) for x in (c.valid, c.violations, c.lcp_failures))
+        total = v if total is None else tuple(a + b for a, b in zip(total, v, strict=True))
+        first += blocks
+    assert total is not None
+    return total
+
+
+def bench(name: str, rounds: int, calls: int) -> dict:
+    plan, source = benchmark_plan(name)
+    spec = _rollout.make_spec(plan.system, plan.task, "all", count=False)
+    dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
+    variants = {impl: (impl, None) for impl in IMPLS}
+    variants["threefry2x32_normals_from_32_bits"] = ("threefry2x32", normal_32)
+    exes, chunking = {}, {}
+    for v, (impl, fn) in variants.items():
+        key = _key(plan, impl)
+        (run, blocks), (run1, b1) = _runner(spec, 32), _runner(spec, 1)
+        exes[v] = (_compiled(run, key, dyn, 2**62, fn), key, blocks)
+        exe1 = _compiled(run1, key, dyn, 2**62, fn)
+        samples = 5 * blocks * _rollout.BLOCK + 300
+        big = _counts(exes[v][0], key, dyn, blocks, samples)
+        small = _counts(exe1, key, dyn, b1, samples)
+        chunking[v] = {"counts_32_blocks": big, "counts_1_block": small, "equal": big == small}
+    rates: dict[str, list[float]] = {v: [] for v in variants}
+    viol: dict[str, float] = {}
+    for _ in range(rounds):
+        for v, (exe, key, blocks) in exes.items():
+            r, k = _throughput(exe, key, dyn, blocks, calls)
+            rates[v].append(r)
+            viol[v] = k / (calls * blocks * _rollout.BLOCK)
+    med = {v: statistics.median(r) for v, r in rates.items()}
+    out = {
+        "plan": source,
+        "normals_per_sample": spec.normals_per_sample,
+        "samples_per_measurement": calls * exes["threefry2x32"][2] * _rollout.BLOCK,
+        "variants": {
+            v: {
+                "median_rollouts_per_s": med[v],
+                "all_rollouts_per_s": rates[v],
+                "speedup_vs_threefry": med[v] / med["threefry2x32"],
+                "violation_probability": viol[v],
+                "chunking": chunking[v],
+            }
+            for v in variants
+        },
+    }
+    for v in variants:
+        print(f"{name:20s} {v:36s} {med[v] / 1e3:8.0f} k/s  x{med[v] / med['threefry2x32']:.2f}")
+    return out
+
+
+def main() -> None:
+    sj.use_host_devices()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "rng_ab.json"))
+    args = ap.parse_args()
+    rounds, calls = (2, 2) if args.quick else (7, 8)
+    results = {
+        "machine": machine(
+            jax=jax.__version__,
+            devices=[str(d) for d in jax.devices()],
+            xla_flags=os.environ.get("XLA_FLAGS", ""),
+        ),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "rounds": rounds,
+        "benchmarks": {
+            n: bench(n, rounds, calls) for n in ("cartpole_softwalls", "dual_manipulators")
+        },
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(results, indent=1) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -584,7 +584,7 @@ def _cmd_verify(args) -> int:
     )
     verified: Iterable
     if args.scheduler or args.local_cluster:
-        verified = _verify_on_cluster(args, plans, settings)
+        verified = _verify_on_cluster(args, files, settings)  # validated: sent as text
     else:
         verified = (verify(plan, args.samples, args.seed, **settings) for plan in plans)
     for path, plan, report in zip(files, plans, verified, strict=True):
@@ -622,7 +622,7 @@ def _cmd_verify(args) -> int:
     return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
 
 
-def _verify_on_cluster(args, plans, settings: dict) -> list:
+def _verify_on_cluster(args, files, settings: dict) -> list:
     """`verify_many` on the Dask scheduler of --scheduler, or a --local-cluster of N workers."""
     try:
         from distributed import Client
@@ -640,7 +640,7 @@ def _verify_on_cluster(args, plans, settings: dict) -> list:
         except (OSError, ValueError, TypeError) as exc:
             raise UsageError(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
         with client:
-            return verify_many(plans, args.samples, args.seed, client=client, **settings)
+            return verify_many(files, args.samples, args.seed, client=client, **settings)
     finally:
         if cluster is not None:
             cluster.close()

@@ -27,13 +27,15 @@ import os
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import _rollout, _verify
+from ._errors import PlanFileError
 from ._plan import Plan
-from ._plan_io import parse_json, plan_from_dict, plan_to_dict
+from ._plan_io import load_plan, parse_json, plan_from_dict, plan_to_dict
 
 #: Samples per task by default (256 blocks): about 0.1-0.2 s of sampling on one core for the
 #: benchmarks, long against the measured per-task overhead (docs/cluster.md).
@@ -208,14 +210,22 @@ class _ClusterRunner(_verify._Runner):
         self.pending.clear()
 
 
-def _local_copy(plan: Plan) -> tuple[str, Plan]:
-    """The JSON the tasks carry and the plan it reads back as (what the workers sample)."""
-    text = plan_text(plan)
+def _local_copy(plan: Plan | str | os.PathLike) -> tuple[str, Plan]:
+    """The JSON the tasks carry and the plan it reads back as (what the workers sample). A
+    path is read as the plan file's text (cheaper than writing a `Plan` out again: that
+    evaluates the model's sensitivities, about 0.2 s per plan)."""
+    if isinstance(plan, Plan):
+        text = plan_text(plan)
+    else:
+        try:
+            text = Path(plan).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise PlanFileError(f"{plan}: cannot read: {exc}") from None
     return text, _plan_of(text)
 
 
 def verify_many(
-    plans: Sequence[Plan],
+    plans: Sequence[Plan | str | os.PathLike],
     samples: int = 100_000,
     seed: int = 0,
     *,
@@ -232,7 +242,8 @@ def verify_many(
 ) -> list[_verify.Report]:
     """`verify` every plan; with a Dask `client`, their samples as tasks over its workers.
 
-    Without a client: `[verify(p, ...) for p in plans]`. With one: every plan's samples are cut
+    `plans`: `Plan`s or plan-file paths. Without a client: `[verify(p, ...) for p in plans]`
+    (a path loaded with `load_plan`). With one: every plan's samples are cut
     into tasks of at most `task_samples` (whole blocks), all submitted at once, and summed per
     plan. The counts are bit-identical to `verify(load_plan(f), samples, seed)` of the plan's
     file whatever the workers or the split (the plan travels as its file's JSON; a plan that
@@ -244,7 +255,7 @@ def verify_many(
     if client is None:
         return [
             _verify.verify(
-                p,
+                p if isinstance(p, Plan) else load_plan(p),
                 samples,
                 seed,
                 confidence=confidence,
@@ -286,7 +297,7 @@ def verify_many(
 
 
 def check_many(
-    plans: Sequence[Plan],
+    plans: Sequence[Plan | str | os.PathLike],
     delta: float | None = None,
     *,
     client,
@@ -307,7 +318,7 @@ def check_many(
     each, at most 16); each keeps `lookahead` segments in flight and cancels them once decided.
     """
 
-    def one(p: Plan) -> _verify.CheckResult:
+    def one(p: Plan | str | os.PathLike) -> _verify.CheckResult:
         text, copy = _local_copy(p)
         made: list[_ClusterRunner] = []
 

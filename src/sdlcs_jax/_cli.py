@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import textwrap
 from collections.abc import Callable, Iterable
@@ -624,6 +625,8 @@ def _cmd_verify(args) -> int:
 
 def _verify_on_cluster(args, files, settings: dict) -> list:
     """`verify_many` on the Dask scheduler of --scheduler, or a --local-cluster of N workers."""
+    if not args.verbose:  # Dask logs at INFO; read before distributed is imported, inherited
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")  # by the local workers
     try:
         from distributed import Client
     except ImportError:

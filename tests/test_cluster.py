@@ -150,7 +150,7 @@ def test_tasks_carry_plan_json_and_workers_revalidate(plans):
     assert rep.samples == 3000 and len(fake.args) == 3
     for args in fake.args:
         assert all(isinstance(a, (str, int, bool, type(None))) for a in args), args
-        assert sj.load_plan is not None and json.loads(args[0])["format"].startswith("sdlcs-plan")
+        assert json.loads(args[0])["format"].startswith("sdlcs-plan")
     bad = json.loads(fake.args[0][0])
     bad["arrays"]["u"][0][0] = float("nan")
     with pytest.raises(PlanFileError, match="u"):

@@ -16,6 +16,8 @@ from ._allocation import RiskAllocation as RiskAllocation  # noqa: E402
 from ._certificate import Certificate as Certificate  # noqa: E402
 from ._certify import CertifyResult as CertifyResult  # noqa: E402
 from ._certify import certify as certify  # noqa: E402
+from ._cluster import check_many as check_many  # noqa: E402
+from ._cluster import verify_many as verify_many  # noqa: E402
 from ._devices import use_host_devices as use_host_devices  # noqa: E402
 from ._errors import InfeasibleError as InfeasibleError  # noqa: E402
 from ._errors import NoIncumbentError as NoIncumbentError  # noqa: E402

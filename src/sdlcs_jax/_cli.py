@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import textwrap
 import time
@@ -35,11 +36,15 @@ Monte Carlo verification.
 Exit status: 0 all good; 1 a plan FAILS (verify) or a decided verdict differs from the
 expected one (check), or planning failed (plan); 2 unusable input (a malformed plan or checks
 file, an unknown system, a bad option); 3 undecided: a plan is INCONCLUSIVE (verify) or a check
-spent its budget without deciding where a decision was expected (check), and nothing failed.
+spent its budget without deciding where a decision was expected (check), and nothing failed;
+4 an internal error (a crash: never a verdict's status; one line on stderr, the traceback
+with --verbose, which every command takes).
 """
 
 #: Exit statuses (see DESCRIPTION).
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_UNDECIDED = 0, 1, 2, 3
+#: An unexpected exception (a bug or an environment failure): never a verdict's status.
+EXIT_CRASH = 4
 
 
 class UsageError(Exception):
@@ -150,6 +155,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--verbose", action="store_true", help="on an internal error, print the traceback"
+    )
+
     def add(name, help_, description):
         return sub.add_parser(
             name,
@@ -157,6 +167,8 @@ def _parser() -> argparse.ArgumentParser:
             description=textwrap.dedent(description),
             epilog=f"example:\n  {EXAMPLES[name]}",
             formatter_class=fmt,
+            parents=[common],
+            conflict_handler="resolve",  # a command may define its own --verbose
         )
 
     pl = add(
@@ -304,6 +316,22 @@ def _parser() -> argparse.ArgumentParser:
         help=_CONTACT_MODEL_HELP,
     )
     ve.add_argument("--quiet", action="store_true", help="no progress bars")
+    where = ve.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="count the samples on the Dask cluster of this scheduler, e.g. tls://host:8786 "
+        "(needs sdlcs_jax[cluster]; same numbers; see docs/cluster.md: never expose an "
+        "unsecured scheduler)",
+    )
+    where.add_argument(
+        "--local-cluster",
+        type=_integer("a positive number of workers", 1, 1024),
+        default=None,
+        metavar="N",
+        help="count the samples on a local Dask cluster of N worker processes (127.0.0.1 only)",
+    )
 
     rp = add(
         "report",
@@ -453,6 +481,18 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except Exception as exc:  # a crash: its own status, never a verdict's
+        if getattr(args, "verbose", False):
+            import traceback
+
+            traceback.print_exc()
+        line = str(exc).splitlines()[0] if str(exc) else ""
+        print(
+            f"sdlcs {args.command}: internal error: {type(exc).__name__}: {line}"
+            + ("" if getattr(args, "verbose", False) else " (--verbose for the traceback)"),
+            file=sys.stderr,
+        )
+        return EXIT_CRASH
 
 
 # --- helpers -------------------------------------------------------------------------------
@@ -749,18 +789,26 @@ def _cmd_verify(args) -> int:
         )
     keep = _report_ready(args.report, args.samples) if args.report else {}
     rows, records, reports = [], [], []
-    for path, plan in zip(files, plans, strict=True):
-        report = verify(
-            plan,
-            args.samples,
-            args.seed,
-            confidence=args.confidence,
-            events=args.events,
-            count_solutions=args.count_solutions,
-            progress=_progress(args),
-            contact_model=model,
-            **keep,
+    settings = dict(
+        confidence=args.confidence,
+        events=args.events,
+        count_solutions=args.count_solutions,
+        progress=_progress(args),
+        **keep,
+    )
+    verified: Iterable
+    if args.scheduler or args.local_cluster:
+        if not model.is_exact:
+            raise UsageError(
+                f"--scheduler/--local-cluster: the cluster counts the exact contact model; "
+                f"drop --contact-model {model.name} or run it locally"
+            )
+        verified = _verify_on_cluster(args, files, settings)  # validated: sent as text
+    else:
+        verified = (
+            verify(plan, args.samples, args.seed, contact_model=model, **settings) for plan in plans
         )
+    for path, plan, report in zip(files, plans, verified, strict=True):
         row = _verify_row(path, plan, report)
         rows.append(row if model.is_exact else [*row, report.contact_model])
         records.append(_result_record(path, plan, report, args.seed))
@@ -803,6 +851,32 @@ def _cmd_verify(args) -> int:
     if any(r["verdict"] == FAIL for r in records) or cert_bad:
         return EXIT_FAIL
     return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
+
+
+def _verify_on_cluster(args, files, settings: dict) -> list:
+    """`verify_many` on the Dask scheduler of --scheduler, or a --local-cluster of N workers."""
+    if not args.verbose:  # Dask logs at INFO; read before distributed is imported, inherited
+        os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")  # by the local workers
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError(
+            "--scheduler and --local-cluster need dask.distributed: "
+            "pip install 'sdlcs_jax[cluster]'"
+        ) from None
+    from ._cluster import local_cluster, verify_many
+
+    cluster = local_cluster(args.local_cluster) if args.local_cluster else None
+    try:
+        try:
+            client = Client(cluster if cluster is not None else args.scheduler, timeout="20s")
+        except (OSError, ValueError, TypeError) as exc:
+            raise UsageError(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
+        with client:
+            return verify_many(files, args.samples, args.seed, client=client, **settings)
+    finally:
+        if cluster is not None:
+            cluster.close()
 
 
 def _report_ready(out_dir: str, samples: int) -> dict:

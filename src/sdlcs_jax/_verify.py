@@ -321,7 +321,17 @@ class _Runner:
     """
 
     def __init__(
-        self, plan, seed, events, solver, chunk_size, stops, count=False, lookahead=1, contact=None
+        self,
+        plan,
+        seed,
+        events,
+        solver,
+        chunk_size,
+        stops,
+        count=False,
+        lookahead=1,
+        contact=None,
+        first_block=0,
     ):
         bpd = _blocks_per_device(chunk_size)
         self.entry = _compiled(plan, events, solver, count, bpd, contact)
@@ -330,7 +340,7 @@ class _Runner:
         self.key = sample_key(plan, seed)
         self.stops = tuple(int(n) for n in stops)
         self.lookahead = lookahead
-        self.next_block = 0
+        self.next_block = int(first_block)  # `done` counts from here (a block range: _cluster)
         self.pending: collections.deque = collections.deque()
         self.counts: _rollout.Counts | None = None
         self.compile_s = 0.0
@@ -346,7 +356,7 @@ class _Runner:
     def _dispatch(self, stop: int) -> None:
         import jax.numpy as jnp
 
-        args = (self.key, jnp.int32(self.next_block), self.dyn, jnp.int32(stop))
+        args = (self.key, jnp.int64(self.next_block), self.dyn, jnp.int64(stop))
         if self.entry.executable is None:
             t = time.perf_counter()
             self.entry.executable = self.entry.run.lower(*args).compile()
@@ -391,6 +401,7 @@ def verify(
     band_levels: tuple[float, ...] = (0.99, 0.999),
     progress: bool | None = None,
     contact_model: str | AbstractContactModel | None = None,
+    _runner=None,
 ) -> Report:
     r"""Estimate the probability that `plan` violates its task when the real system runs it.
 
@@ -415,6 +426,8 @@ def verify(
             surface) or "regularised:CFM" (F + CFM I), or a model object (`Exact`,
             `Margin`, `Regularised`). The samples are the same under every model (common
             random numbers); the noise-free replay uses the model too.
+        _runner: internal (`sdlcs_jax._cluster`): a `_Runner` subclass whose chunks are
+            counted elsewhere, e.g. on a Dask cluster.
 
     Returns:
         A `Report` (its `contact_model` names the model).
@@ -423,7 +436,7 @@ def verify(
     contact = parse_contact_model(contact_model)
     contact.validate(plan.system.nc, "verify: contact_model")
     t0 = time.perf_counter()
-    runner = _Runner(
+    runner = (_runner or _Runner)(
         plan, seed, events, solver, chunk_size, (samples,), count_solutions, contact=contact
     )
     spec = runner.spec
@@ -564,6 +577,7 @@ def check(
     chunk_size: int | None = None,
     solver=None,
     progress: bool | None = None,
+    _runner=None,
 ) -> CheckResult:
     r"""Sequentially test $P(\text{violation}) \le \Delta$; stop as soon as it is decided.
 
@@ -584,8 +598,8 @@ def check(
             methods in `UNPROMISED_METHODS`).
         confidence: 1 - the error probability of a decision.
         max_samples: the sample budget.
-        seed, events, chunk_size, solver, progress: as for `verify` (the same seed gives the
-            same samples as `verify`: a check's samples are the first of verify's).
+        seed, events, chunk_size, solver, progress, _runner: as for `verify` (the same seed
+            gives the same samples as `verify`: a check's samples are the first of verify's).
 
     Returns:
         A `CheckResult` with the verdict, the interval at the stopping time, the looks taken
@@ -607,7 +621,7 @@ def check(
     test = SequentialTest(delta, confidence)
     looks = look_schedule(int(max_samples))
     t0 = time.perf_counter()
-    runner = _Runner(plan, seed, events, solver, chunk_size, looks, count=False)
+    runner = (_runner or _Runner)(plan, seed, events, solver, chunk_size, looks, count=False)
     bar = _Progress(max_samples, f"check {plan.system.name}", progress)
     decision, taken = None, 0
     while taken < len(looks):

@@ -15,12 +15,13 @@ from test_lcp import independent_replay
 from test_plan import check_plan_by_hand
 
 from sdlcs_jax import compare, simulate, systems
+from sdlcs_jax._atomic import write_text_atomic
 from sdlcs_jax._compare import (
     LCP_VARIANT_TASK,
     paper_settings,
     plan_filename,
 )
-from sdlcs_jax._plan_io import load_plan, write_text_atomic
+from sdlcs_jax._plan_io import load_plan
 from sdlcs_jax.baselines import residuals
 
 PLANS = Path(__file__).resolve().parents[1] / "verify" / "plans"

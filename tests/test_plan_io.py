@@ -4,7 +4,6 @@ import copy
 import dataclasses
 import json
 import math
-import os
 import re
 import tempfile
 from pathlib import Path
@@ -26,7 +25,6 @@ from sdlcs_jax._plan_io import (
     plan_from_dict,
     plan_to_dict,
     save_plan,
-    write_json_atomic,
 )
 from sdlcs_jax._task import MAX_HORIZON
 
@@ -416,38 +414,6 @@ def test_stored_plans_load():
     for f in files:
         plan = load_plan(f)
         np.testing.assert_allclose(plan.x[0], plan.task.x0, rtol=1e-6, atol=1e-6)
-
-
-def test_atomic_write_leaves_nothing_on_failure(tmp_path):
-    target = tmp_path / "out.json"
-    with pytest.raises(ValueError):
-        write_json_atomic(target, {"x": float("nan")})
-    assert list(tmp_path.iterdir()) == []
-
-
-def _mode(path) -> int:
-    return path.stat().st_mode & 0o7777
-
-
-@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
-def test_atomic_write_mode_follows_umask(tmp_path, umask):
-    old = os.umask(umask)
-    try:
-        write_json_atomic(tmp_path / "atomic.json", {"a": 1})
-        with open(tmp_path / "plain.json", "w") as f:  # the reference: what open() does
-            f.write("{}")
-    finally:
-        os.umask(old)
-    assert _mode(tmp_path / "atomic.json") == _mode(tmp_path / "plain.json") == 0o666 & ~umask
-    assert json.loads((tmp_path / "atomic.json").read_text()) == {"a": 1}
-
-
-def test_atomic_write_keeps_mode_of_replaced_file(tmp_path):
-    target = tmp_path / "p.json"
-    target.write_text("{}")
-    target.chmod(0o640)
-    write_json_atomic(target, {"b": 2})
-    assert _mode(target) == 0o640 and json.loads(target.read_text()) == {"b": 2}
 
 
 # --- fuzzing: random edits of a valid plan never escape as anything but PlanFileError ---------

@@ -513,23 +513,8 @@ _VERIFY_HEADER = [
 ]
 
 
-def _result_record(path: Path, plan, report, seed: int) -> dict:
-    rec = report.to_dict()
-    rec.update(
-        {
-            "plan": str(path),
-            "system": plan.system.name,
-            "method": plan.method,
-            "plan_status": plan.status,
-            "seed": seed,
-        }
-    )
-    return rec
-
-
 def _cmd_verify(args) -> int:
-    from . import __version__
-    from ._plan_io import REPORT_FORMAT, write_json_atomic
+    from ._report import VerifyRecord, verify_document, write_document
     from ._verify import FAIL, INCONCLUSIVE, verify
 
     files = _collect_plans(args.paths)
@@ -548,37 +533,32 @@ def _cmd_verify(args) -> int:
             **keep,
         )
         rows.append(_verify_row(path, plan, report))
-        records.append(_result_record(path, plan, report, args.seed))
+        records.append(VerifyRecord(str(path), plan, report))
         reports.append(report)
     print(_table(rows, _VERIFY_HEADER))
     print(
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
-    if any(r["delta"] is None for r in records):
+    if any(r.report.planned_delta is None for r in records):
         print(
             "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "
             "judge it with `sdlcs check` and a delta of your own."
         )
     if args.json_out:
-        _write(
-            write_json_atomic,
-            args.json_out,
-            {
-                "format": REPORT_FORMAT,
-                "sdlcs_version": __version__,
-                "samples": args.samples,
-                "seed": args.seed,
-                "confidence": args.confidence,
-                "events": args.events,
-                "results": records,
-            },
+        document = verify_document(
+            records,
+            samples=args.samples,
+            seed=args.seed,
+            confidence=args.confidence,
+            events=args.events,
         )
+        _write(write_document, args.json_out, document)
     if args.report:
         print(f"HTML report: {_write_report(args.report, files, plans, reports)}")
-    if any(r["verdict"] == FAIL for r in records):
+    if any(r.verdict == FAIL for r in reports):
         return EXIT_FAIL
-    return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
+    return EXIT_UNDECIDED if any(r.verdict == INCONCLUSIVE for r in reports) else EXIT_OK
 
 
 def _report_ready(out_dir: str, samples: int) -> dict:
@@ -631,9 +611,8 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from . import __version__
     from ._checks import ChecksFileError, family_error_bound, read_checks, run_checks
-    from ._plan_io import write_json_atomic
+    from ._report import check_document, write_document
     from ._verify import planned_delta
 
     path = Path(args.checks)
@@ -694,18 +673,10 @@ def _cmd_check(args) -> int:
         f"({args.familywise}): P(any wrong verdict) <= {bound:.3g}."
     )
     if args.json_out:
-        _write(
-            write_json_atomic,
-            args.json_out,
-            {
-                "format": "sdlcs-check/1",
-                "sdlcs_version": __version__,
-                "checks": str(path),
-                "familywise": args.familywise,
-                "family_error_bound": bound,
-                "results": [o.to_dict() for o in outcomes],
-            },
+        document = check_document(
+            path, outcomes, familywise=args.familywise, family_error_bound=bound
         )
+        _write(write_document, args.json_out, document)
     if contradictions:
         return EXIT_FAIL
     return EXIT_UNDECIDED if undecided else EXIT_OK

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .._plan_io import load_plan, write_json_atomic, write_text_atomic
+from .._atomic import write_json_atomic, write_text_atomic
+from .._plan_io import load_plan
 from .._verify import verify
 from ._plans import make_paper_plan
 from ._tables import PAPER_RESULTS, paper_settings, plan_filename

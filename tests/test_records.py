@@ -1,0 +1,86 @@
+"""The JSON report files of `sdlcs verify --json` and `sdlcs check --json`, byte for byte.
+
+tests/golden/ holds both files as the CLI wrote them before their schema moved out of the CLI
+(`sdlcs_jax._report._records`), for fixed seeds, with the fields that vary from run to run
+(timings, device count, version) masked in both.
+"""
+
+import dataclasses
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from sdlcs_jax._cli import main
+from sdlcs_jax._report import VerifyRecord, verify_document
+
+ROOT = Path(__file__).resolve().parents[1]
+GOLDEN = ROOT / "tests" / "golden"
+PLANS = ("sliding_box_miqpcc_lcp_d0.1.json", "dual_manipulators_nominal.json")
+CHECKS = """\
+[[check]]
+plan = "plans/sliding_box_miqpcc_lcp_d0.1.json"
+max_samples = 3000
+expect = "INCONCLUSIVE"
+[[check]]
+plan = "plans/dual_manipulators_nominal.json"
+delta = 0.2
+max_samples = 3000
+seed = 3
+expect = "PASS"
+note = "n"
+"""
+VARYING = re.compile(
+    r'^(\s*"(?:wall_s|compile_s|rollouts_per_s|devices|sdlcs_version)": ).*?(,?)$', re.M
+)
+
+
+def _masked(text: str) -> str:
+    return VARYING.sub(r'\1"MASKED"\2', text)
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    work = tmp_path_factory.mktemp("records")
+    (work / "plans").mkdir()
+    for name in PLANS:
+        shutil.copy(ROOT / "verify" / "plans" / name, work / "plans" / name)
+    (work / "checks.toml").write_text(CHECKS)
+    mp = pytest.MonkeyPatch()
+    mp.chdir(work)  # the files name the plans as given: relative paths, the same every run
+    try:
+        argv = ["verify", "plans", "--samples", "3000", "--seed", "7", "--quiet"]
+        assert main([*argv, "--json", "verify.json"]) == 0
+        assert main(["check", "checks.toml", "--quiet", "--json", "check.json"]) == 1
+    finally:
+        mp.undo()
+    return work
+
+
+@pytest.mark.parametrize("name, golden", [("verify", "verify_report"), ("check", "check_report")])
+def test_report_files_byte_identical_to_golden(written, name, golden):
+    """Catches: a field renamed, dropped, added or moved (the key order is the format), another
+    indent or separator, a number written differently (repr vs rounding), the record's plan
+    path resolved instead of as given."""
+    got = (written / f"{name}.json").read_text()
+    assert VARYING.search(got)  # the mask has something to mask: the regex matches the file
+    assert _masked(got) == (GOLDEN / f"{golden}.json").read_text()
+
+
+def test_verify_document_refuses_a_record_of_other_settings(written):
+    """Catches: a document whose header (samples, seed) does not describe its records."""
+    from sdlcs_jax import load_plan, verify
+
+    plan = load_plan(written / "plans" / PLANS[0])
+    report = verify(plan, 1000, 7, progress=False)
+    rec = VerifyRecord("p.json", plan, report)
+    doc = verify_document([rec], samples=1000, seed=7, confidence=0.95, events="all")
+    assert doc["results"][0]["plan"] == "p.json" and doc["results"][0]["seed"] == 7
+    json.dumps(doc, allow_nan=False)
+    with pytest.raises(ValueError, match=r"results\[0\] \(p.json\).*samples"):
+        verify_document([rec], samples=2000, seed=7, confidence=0.95, events="all")
+    other = VerifyRecord("p.json", plan, dataclasses.replace(report, seed=8))
+    with pytest.raises(ValueError, match="seed"):
+        verify_document([other], samples=1000, seed=7, confidence=0.95, events="all")

@@ -374,7 +374,7 @@ def test_verify_quiet_suppresses_progress(plan_dir, capsys, monkeypatch):
     argv = ["verify", str(plan_dir / "a.json"), "--samples", "2000"]
     assert main(argv) == 1  # a.json FAILs (test_verify_table_and_json)
     loud = capsys.readouterr()
-    assert "verify cartpole_softwalls [" in loud.err
+    assert "verify cartpole_softwalls" in loud.err and "2,000/2,000" in loud.err
     assert main([*argv, "--quiet"]) == 1
     quiet = capsys.readouterr()
     assert quiet.err == ""

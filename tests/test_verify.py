@@ -3,6 +3,7 @@ references."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -580,7 +581,9 @@ def test_progress_bar_only_when_asked(capsys):
     plan = terminal_plan(0.2)
     verify(plan, 3000, seed=0, chunk_size=1024, progress=True)
     err = capsys.readouterr().err
-    assert "verify linear_test" in err and "3,000/3,000" in err and err.endswith("\n")
+    text = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", err)  # rich's colours and cursor codes
+    assert "verify linear_test" in text and text.endswith("\n")  # the bar keeps its line
+    assert "3,000/3,000" in text.rstrip("\n").rsplit("\r", 1)[-1]  # and ends complete
     verify(plan, 3000, seed=0, progress=False)
     check(plan, delta=0.2, max_samples=4096, progress=False)
     assert capsys.readouterr().err == ""

@@ -14,7 +14,6 @@ import collections
 import dataclasses
 import hashlib
 import math
-import sys
 import time
 from typing import Any
 
@@ -25,6 +24,7 @@ from . import _rollout
 from ._options import EVENTS, UNPROMISED_METHODS, check_choice
 from ._plan import Plan
 from ._probability import clopper_pearson, wilson
+from ._progress import Progress as _Progress
 from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
 from ._simulate import simulate
 
@@ -237,28 +237,6 @@ def _compiled(
         run, blocks = _rollout.chunk_counter(spec, blocks_per_device)
         _COMPILED[key] = _CompiledRunner(spec, run, blocks)
     return _COMPILED[key]
-
-
-class _Progress:
-    def __init__(self, total: int, label: str, enabled: bool | None):
-        self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
-        self.total, self.label, self.start = total, label, time.perf_counter()
-
-    def update(self, done: int) -> None:
-        if not self.enabled:
-            return
-        rate = done / max(time.perf_counter() - self.start, 1e-9)
-        frac = min(done / max(self.total, 1), 1.0)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {done:>10,}/{self.total:,} {rate / 1e3:8.0f} k/s"
-        )
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 def _validate(samples, confidence, events):

@@ -11,6 +11,8 @@ from . import lcp as lcp  # noqa: E402
 from . import paper as paper  # noqa: E402
 from . import planners as planners  # noqa: E402
 from . import systems as systems  # noqa: E402
+from ._checks import read_checks as read_checks  # noqa: E402
+from ._checks import run_checks as run_checks  # noqa: E402
 from ._devices import use_host_devices as use_host_devices  # noqa: E402
 from ._errors import InfeasibleError as InfeasibleError  # noqa: E402
 from ._errors import NoIncumbentError as NoIncumbentError  # noqa: E402
@@ -32,6 +34,7 @@ from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
 from ._probability import wilson as wilson  # noqa: E402
 from ._report import ReportEntry as ReportEntry  # noqa: E402
 from ._report import report_sampling as report_sampling  # noqa: E402
+from ._report import write_check_report as write_check_report  # noqa: E402
 from ._report import write_report as write_report  # noqa: E402
 from ._sequential import SequentialTest as SequentialTest  # noqa: E402
 from ._sequential import look_schedule as look_schedule  # noqa: E402

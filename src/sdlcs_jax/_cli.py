@@ -279,6 +279,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="OUT",
         help="also write the results as JSON (format sdlcs-check/1)",
     )
+    ch.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write a static HTML report: each entry's interval at the stopping time "
+        "against its delta, MISMATCHes first (needs matplotlib)",
+    )
     ch.add_argument("--quiet", action="store_true", help="no progress bars")
 
     co = add(
@@ -600,6 +607,21 @@ def _write_report(out_dir: str, files: list[Path], plans, reports: Iterable) -> 
         raise UsageError(f"cannot write the report: {exc}") from None
 
 
+def _write_check_report(out_dir: str, path: Path, outcomes, args, bound: float) -> Path:
+    from ._report import write_check_report
+
+    try:
+        return write_check_report(
+            out_dir,
+            outcomes,
+            checks_file=path,
+            familywise=args.familywise,
+            family_error_bound=bound,
+        )
+    except OSError as exc:
+        raise UsageError(f"cannot write the report: {exc}") from None
+
+
 def _cmd_report(args) -> int:
     from ._report import VERDICT_ORDER
     from ._verify import verify
@@ -641,6 +663,8 @@ def _cmd_check(args) -> int:
                 f"{path}: check[{i}]: a {plan.method!r} plan promises no violation "
                 "probability; give the bound to test as delta"
             )
+    if args.report:
+        _report_ready(args.report, 0)
     outcomes = run_checks(specs, plans, familywise=args.familywise, progress=_progress(args))
     rows = []
     for o in outcomes:
@@ -688,6 +712,8 @@ def _cmd_check(args) -> int:
             path, outcomes, familywise=args.familywise, family_error_bound=bound
         )
         _write(write_document, args.json_out, document)
+    if args.report:
+        print(f"HTML report: {_write_check_report(args.report, path, outcomes, args, bound)}")
     if contradictions:
         return EXIT_FAIL
     return EXIT_UNDECIDED if undecided else EXIT_OK

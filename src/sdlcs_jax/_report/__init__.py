@@ -4,6 +4,7 @@ schema of the JSON report files (`sdlcs verify --json`, `sdlcs check --json`).
 Imports nothing heavy: matplotlib is loaded when a report is written.
 """
 
+from ._check import write_check_report as write_check_report
 from ._data import VERDICT_ORDER as VERDICT_ORDER
 from ._figures import require_matplotlib as require_matplotlib
 from ._records import CHECK_FORMAT as CHECK_FORMAT

@@ -14,7 +14,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
 from .._plan import Plan
@@ -87,13 +87,20 @@ def write_report(out_dir: str | os.PathLike, entries: Iterable[ReportEntry]) -> 
         MissingDependencyError: matplotlib is not installed (`sdlcs_jax[report]`).
         ValueError: no entries, a report without trajectories, or an unusable `out_dir`.
     """
+    return write_folder(out_dir, lambda root: _write_tree(root, entries))
+
+
+def write_folder(out_dir: str | os.PathLike, fill: Callable[[Path], None]) -> Path:
+    """Build a report folder with `fill(root)` beside `out_dir`, then rename it into place
+    (marked as a report; an earlier report replaced whole); returns the index's path."""
     _figures.require_matplotlib()
     out = check_output_dir(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
         os.chmod(tmp, _dir_mode())
-        _write_tree(tmp, entries)
+        fill(tmp)
+        (tmp / MARKER).write_text("written by `sdlcs`; replaced whole by the next report\n")
         _replace(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -181,7 +188,6 @@ def _write_tree(root: Path, entries: Iterable[ReportEntry]) -> None:
     (root / INDEX).write_text(
         _html.index_page(views, links, summary, _meta(views)), encoding="utf-8"
     )
-    (root / MARKER).write_text("written by `sdlcs report`; replaced whole by the next one\n")
 
 
 def _replace(new: Path, out: Path) -> None:

@@ -2,7 +2,9 @@
 
 tests/golden/ holds both files as the CLI wrote them before their schema moved out of the CLI
 (`sdlcs_jax._report._records`), for fixed seeds, with the fields that vary from run to run
-(timings, device count, version) masked in both.
+(timings, device count, version) masked in both. One deliberate change since: each verify
+record gained `mode_agreement_acting` and `mode_channels_left_out` (issue 19's mode-agreement
+fix), inserted after `mode_agreement_per_channel`; every other byte is as the old CLI wrote it.
 """
 
 import dataclasses

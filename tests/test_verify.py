@@ -308,6 +308,49 @@ def floor_one_step_truth(b1, lo2):
     return p1, p2, c1, c2
 
 
+def slack_floor_model(p):
+    """The floors with floor 2's force acting on no state (C's second column zero): a slack.
+    Its row is not zero (floor 1 pushes both states), so a row-wise test would keep it."""
+    m = floor_model(p)
+    return sj.lcs(A=m.A, B=m.B, C=np.array([[1.0, 0.0], [1.0, 0.0]]), D=m.D, E=m.E, F=m.F, h=m.h)
+
+
+def test_mode_agreement_leaves_out_only_the_slack():
+    """`mode_agreement_acting` is the joint agreement over the channels whose force enters
+    the dynamics: here floor 1 alone, whose exact agreement is c1 (the modes of the one step
+    do not depend on C); `mode_agreement` keeps both (c1 (1 - c2)). Bounds: 4 standard errors.
+
+    Catches: the acting channels taken from C's rows (floor 2 kept), from F, or inverted (floor
+    1 left out); the acting figure counted over all channels; the left-out names swapped.
+    """
+    _, _, c1, c2 = floor_one_step_truth(-0.09, 0.005)
+    plan = floor_plan(-0.09)
+    slack = sj.SDLCS(
+        slack_floor_model,
+        dict(FLOORS.params),
+        dict(FLOORS.param_std),
+        W=FLOORS.W,
+        V=FLOORS.V,
+        name="floors_slack_test",
+        contact_names=FLOORS.contact_names,
+    )
+    plan = plan_from_inputs(slack, plan.task, np.zeros((1, 1)))
+    np.testing.assert_array_equal(np.asarray(plan.z), [[True, False]])
+    n = 100_000
+    report = verify(plan, n, seed=5)
+
+    def close(got, p):
+        assert abs(got - p) < 4 * np.sqrt(p * (1 - p) / n) + 1e-12, (got, p)
+
+    assert report.mode_channels_left_out == ("floor2",)
+    close(report.mode_agreement_acting, c1)
+    close(report.mode_agreement, c1 * (1 - c2))
+    assert report.to_dict()["mode_channels_left_out"] == ["floor2"]
+    # with both forces acting, nothing is left out and the two figures are one count
+    both = verify(floor_plan(-0.09), 20_000, seed=5)
+    assert both.mode_channels_left_out == () and both.mode_agreement_acting == both.mode_agreement
+
+
 @pytest.mark.parametrize("b1, replay_violates", [(-0.09, False), (-0.11, True)])
 def test_contact_closed_form(b1, replay_violates):
     """One step on the two floors, every reported rate against its exact value (quadrature

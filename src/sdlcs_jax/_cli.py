@@ -509,7 +509,7 @@ def _verify_row(path: Path, plan, report) -> list[str]:
         f"[{_fmt_p(lo)}, {_fmt_p(hi)}]",
         report.verdict,
         str(report.lcp_failures),
-        f"{report.mode_agreement:.3f}",
+        f"{report.mode_agreement_acting:.3f}",
         f"{report.replay_max_dev:.2e}",
         f"{report.rollouts_per_s / 1e3:,.0f}k",
     ]
@@ -558,6 +558,14 @@ def _cmd_verify(args) -> int:
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
+    slacks = sorted({c for r in reports for c in r.mode_channels_left_out})
+    if slacks:
+        print(
+            "modes: samples whose contact modes equal the plan's at every step, jointly over "
+            "the channels whose force acts on the state (left out: the slack(s) "
+            f"{', '.join(slacks)}, "
+            "whose mode a sticking LCP leaves free; per channel in --json and the report)."
+        )
     if any(r.report.planned_delta is None for r in records):
         print(
             "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "

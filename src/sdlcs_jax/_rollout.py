@@ -64,6 +64,7 @@ class RolloutSpec:
     events: np.ndarray  # (L,) bool: which constraints count towards a violation
     epsilon: float
     solver: lcp.AbstractLCPSolver
+    acting: np.ndarray  # (nc,) bool: channels whose force enters the dynamics (C's column)
 
     @property
     def normals_per_sample(self) -> int:
@@ -155,7 +156,18 @@ def make_spec(
         events=event_mask,
         epsilon=task.epsilon,
         solver=solver,
+        acting=acting_channels(const["C"], varying["C"]),
     )
+
+
+def acting_channels(C0: np.ndarray, varying: tuple) -> np.ndarray:
+    """(nc,) bool: the channels whose force enters the state update, a column of C nonzero
+    (nominally, or varying with the parameters). The others are slacks (the friction cone's
+    gamma): their realised mode is not one of motion, and a sticking LCP leaves it free."""
+    acting = np.any(np.asarray(C0) != 0, axis=0)
+    for _, j in varying:
+        acting[j] = True
+    return acting
 
 
 # --- unrolled linear algebra over static sparsity ----------------------------------------
@@ -255,6 +267,7 @@ class Counts(NamedTuple):
     per_constraint: Array  # (L,) samples violating constraint l at some step
     per_step: Array  # (N+1,) samples violating a counted constraint at step k
     per_constraint_step: Array  # (N+1, L)
+    mode_agree_acting: Array  # () as mode_agree, over the acting channels (slacks left out)
 
     def plus(self, other: Counts) -> Counts:
         return jax.tree.map(lambda a, b: a + b, self, other)
@@ -346,6 +359,9 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         failed_solves=jnp.sum(outs[2]),
         mode_agree=jnp.sum(jnp.all(agree, axis=0) & valid),
         mode_agree_channel=jnp.sum(agree & valid[None], axis=1),
+        mode_agree_acting=jnp.sum(
+            jnp.all(agree | ~jnp.asarray(spec.acting)[:, None], axis=0) & valid
+        ),
         multi_solution=multi,
         per_constraint=jnp.sum(any_l & valid[None], axis=1),
         per_step=jnp.sum(step_any, axis=1),

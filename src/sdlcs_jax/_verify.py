@@ -66,7 +66,9 @@ class Report:
     $\bar y \ge \epsilon + \eta\psi$). Where an LCP has several solutions (a sticking
     friction cone: $\lambda_+ = \lambda_-$ is free), the realised $y$ of the slack channels
     depends on the solver's choice among equivalent solutions, so a disagreement on those
-    channels can be one of representation, not of motion: read `mode_agreement_per_channel`.
+    channels can be one of representation, not of motion: read `mode_agreement_per_channel`,
+    or `mode_agreement_acting`, which leaves out every channel whose force does not enter the
+    dynamics (a zero column of C: the slack, whose mode a sticking LCP leaves free).
     """
 
     samples: int
@@ -96,6 +98,9 @@ class Report:
     rollouts_per_s: float
     trajectories: np.ndarray | None = None  # (keep, N+1, nx)
     bands: dict[float, tuple[np.ndarray, np.ndarray]] | None = None
+    # as mode_agreement, jointly over the channels whose force acts on the state only
+    mode_agreement_acting: float | None = None
+    mode_channels_left_out: tuple[str, ...] = ()  # the slacks left out of it
 
     @property
     def verdict(self) -> str:
@@ -130,6 +135,8 @@ class Report:
             "failed_solves": self.failed_solves,
             "mode_agreement": self.mode_agreement,
             "mode_agreement_per_channel": dict(self.mode_agreement_per_channel),
+            "mode_agreement_acting": self.mode_agreement_acting,
+            "mode_channels_left_out": list(self.mode_channels_left_out),
             "multiple_solution_lcps": self.multiple_solution_lcps,
             "nominal_replay_max_dev": self.replay_max_dev,
             "nominal_replay_dev": self.replay_dev.tolist(),
@@ -421,6 +428,10 @@ def verify(
         rollouts_per_s=float(rate),
         trajectories=trajectories,
         bands=bands,
+        mode_agreement_acting=float(c.mode_agree_acting) / n,
+        mode_channels_left_out=tuple(
+            name for name, a in zip(plan.system.contact_names, spec.acting, strict=True) if not a
+        ),
     )
 
 

@@ -74,7 +74,18 @@ class PlanView:
     per_step: Rates  # (N+1,) any counted row violated at step k
     per_constraint_step: Rates  # (L, N+1)
     per_constraint: Rates  # (L,)
-    modes: Rates  # (nc + 1,): each channel, then all channels jointly
+    modes: Rates  # (nc + 2,): each channel, the acting channels jointly, all jointly
+
+    @property
+    def mode_names(self) -> list[str]:
+        """The rows of `modes`: each channel, the acting ones jointly, all jointly."""
+        left_out = self.report.mode_channels_left_out
+        acting = (
+            f"acting channels jointly (without {', '.join(left_out)})"
+            if left_out
+            else "acting channels jointly (all act)"
+        )
+        return [*self.plan.system.contact_names, acting, "all channels jointly"]
 
     @property
     def steps(self) -> np.ndarray:
@@ -113,7 +124,9 @@ def plan_view(name: str, plan: Plan, report: Report, source: str | None = None) 
         else:
             other.append(l)
     channels = list(plan.system.contact_names)
-    agree = [report.mode_agreement_per_channel[c] for c in channels] + [report.mode_agreement]
+    agree = [report.mode_agreement_per_channel[c] for c in channels]
+    acting = report.mode_agreement_acting
+    agree += [report.mode_agreement if acting is None else acting, report.mode_agreement]
     per_constraint = [report.per_constraint[c] for c in task.constraint_names]
     conf = report.confidence
     return PlanView(

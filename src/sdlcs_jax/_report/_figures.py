@@ -19,6 +19,9 @@ from ._data import PlanView, quantity
 INSTALL_HINT = "pip install 'sdlcs_jax[report]'"
 DPI = 100
 SAMPLE_LINES = 30  # sampled trajectories drawn one by one over the bands
+#: Titles sit at the top of their axes (nothing is drawn above an axes): given explicitly, so
+#: that matplotlib does not measure every tick label to place them (a fifth of a figure's time).
+TITLE_Y = 1.0
 
 PLAN_COLOUR = "black"
 REPLAY_COLOUR = "#e66100"
@@ -199,7 +202,7 @@ def fans(view: PlanView):
         for bound in view.bounds:
             if bound.state == i:
                 _draw_bound(ax, bound.steps, bound.value, bound.name, bound.upper)
-        ax.set_title(system.state_names[i], fontsize=10)
+        ax.set_title(system.state_names[i], y=TITLE_Y, fontsize=10)
         ax.set_ylabel(quantity(system.state_names[i]), fontsize=8)
         _min_span(ax, MIN_SPAN)
     G, b, _, active = plan.task.constraint_arrays()
@@ -212,7 +215,7 @@ def fans(view: PlanView):
         _fan(ax, steps, values, bands, np.asarray(plan.x) @ G[l], view.replay.x @ G[l])
         name = plan.task.constraints[l].name
         _draw_bound(ax, np.flatnonzero(active[l]), b[l], name, True)
-        ax.set_title(f"{name}: a . x <= b", fontsize=10)
+        ax.set_title(f"{name}: a . x <= b", y=TITLE_Y, fontsize=10)
         ax.set_ylabel(quantity("a . x"), fontsize=8)
     for ax in axes:
         _step_axis(ax, view)
@@ -264,6 +267,7 @@ def violations(view: PlanView):
     ax.set_title(
         f"any counted constraint violated at step k ({conf} Clopper-Pearson intervals; "
         "open triangle: none seen, at the interval's upper end)",
+        y=TITLE_Y,
         fontsize=9,
     )
     _rate_axis(ax, floor, "violation rate\n[fraction of samples]")
@@ -286,6 +290,7 @@ def violations(view: PlanView):
     ax.set_title(
         "each chance constraint at each step it applies; dotted line or bar: the risk the "
         "plan allotted to that row and step",
+        y=TITLE_Y,
         fontsize=9,
     )
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.005, 1.0), frameon=False)
@@ -310,7 +315,7 @@ def violations(view: PlanView):
     ax.set_xlabel(
         "violation rate at any step where the row applies [fraction of samples]", fontsize=8
     )
-    ax.set_title(f"per constraint, over all steps ({conf} intervals)", fontsize=9)
+    ax.set_title(f"per constraint, over all steps ({conf} intervals)", y=TITLE_Y, fontsize=9)
     ax.grid(alpha=0.3)
     return fig
 
@@ -352,7 +357,9 @@ def inputs(view: PlanView):
         name = system.input_names[j]
         bounded = np.isfinite([lo[j], hi[j]]).any()
         ax.set_title(
-            f"{name} ({f'[{lo[j]:g}, {hi[j]:g}]' if bounded else 'no bound'})", fontsize=10
+            f"{name} ({f'[{lo[j]:g}, {hi[j]:g}]' if bounded else 'no bound'})",
+            y=TITLE_Y,
+            fontsize=10,
         )
         ax.set_ylabel(quantity(name), fontsize=8)
         _min_span(ax, MIN_SPAN)
@@ -383,7 +390,7 @@ def forces(view: PlanView):
         ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.08 * (hi - lo))
         ax.ticklabel_format(axis="y", useOffset=False)
         name = system.contact_names[i]
-        ax.set_title(name, fontsize=10)
+        ax.set_title(name, y=TITLE_Y, fontsize=10)
         ax.set_ylabel(quantity(f"lambda {name}"), fontsize=8)
         _step_axis(ax, view)
         ax.grid(alpha=0.3)
@@ -401,12 +408,12 @@ def forces(view: PlanView):
 def modes(view: PlanView):
     """Mode agreement per contact channel and jointly, with exact intervals."""
     system, m = view.plan.system, view.modes
-    names = [*system.contact_names, "all channels jointly"]
+    names = view.mode_names
     grid = _Grid(width=7.2, height=0.32 * len(names), left=1.45, right=0.6, top=0.15)
     fig, axes = _figure(1, 1, grid)
     ax = axes[0]
     y = np.arange(len(names))
-    colours = [BAND_COLOUR] * system.nc + [PLAN_COLOUR]
+    colours = [BAND_COLOUR] * system.nc + [REPLAY_COLOUR, PLAN_COLOUR]
     ax.barh(y, m.rate, color=colours, alpha=0.75)
     ax.hlines(y, m.lo, m.hi, color="k", lw=1.5)
     for yi, r in zip(y, m.rate, strict=True):
@@ -527,10 +534,13 @@ PAGE_FIGURES = (
         "modes",
         "Mode agreement",
         "Per channel: the fraction of samples whose realised contact mode matches the plan's "
-        "at every step; last bar: all channels at once. Where an LCP has several solutions "
-        "(a sticking friction cone), the slack channels' realised y depends on which "
-        "solution the solver returns, so a disagreement there can be one of representation, "
-        "not of motion.",
+        "at every step; then jointly over the channels whose force acts on the state (a "
+        "nonzero column of C), the figure of the verify table; last bar: all channels at "
+        "once. Where an LCP has several solutions (a sticking friction cone), a slack "
+        "channel's realised y (gamma: its force enters no state) depends on which solution "
+        "the solver returns, so its disagreement is one of representation, not of motion: "
+        "it is left out of the acting channels' joint figure, not derived from the friction "
+        "channels.",
         modes,
     ),
 )

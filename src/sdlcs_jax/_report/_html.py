@@ -250,6 +250,7 @@ def plan_page(
                 "LCPs with several solutions",
                 "not counted" if multi is None else f"{multi:,}",
             ),
+            (f"mode agreement, {view.mode_names[-2]}", f"{view.modes.rate[-2]:.4f}"),
             ("mode agreement (all channels)", f"{r.mode_agreement:.4f}"),
             ("noise-free replay: max |x - x-bar|", f"{r.replay_max_dev:.3e}"),
             ("noise-free replay violates", "yes" if r.replay_violates else "no"),
@@ -296,7 +297,7 @@ def _constraints_table(view: PlanView) -> str:
 
 
 def _modes_table(view: PlanView) -> str:
-    m, names = view.modes, [*view.plan.system.contact_names, "all channels jointly"]
+    m, names = view.modes, view.mode_names
     rows = "".join(
         f"<tr><td>{esc(n)}</td><td class=num>{m.rate[i]:.4f}</td>"
         f"<td class=num>[{m.lo[i]:.4f}, {m.hi[i]:.4f}]</td></tr>\n"

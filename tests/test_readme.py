@@ -40,3 +40,12 @@ def test_usage_example_runs(tmp_path, monkeypatch):
     assert report.verdict == "PASS" and result.verdict == "PASS"
     assert plan.status in ("optimal", "time_limit") and plan.gap is not None
     assert (tmp_path / "box.json").is_file()
+
+
+def test_readme_images_exist_and_are_pngs():
+    """Catches: the report screenshot the README shows missing, moved, or not a picture."""
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (ROOT / "README.md").read_text())
+    assert "docs/images/report_page.png" in images
+    for src in images:
+        data = (ROOT / src).read_bytes()
+        assert data.startswith(b"\x89PNG\r\n\x1a\n") and len(data) > 10_000, src

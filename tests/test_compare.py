@@ -14,7 +14,7 @@ from helpers import check_plan_by_hand, independent_replay
 from scipy import stats
 
 from sdlcs_jax import compare, load_plan, simulate, systems, verify
-from sdlcs_jax._plan_io import write_text_atomic
+from sdlcs_jax._atomic import write_text_atomic
 from sdlcs_jax.paper import LCP_VARIANT_TASK, paper_settings, plan_filename
 from sdlcs_jax.planners import residuals
 

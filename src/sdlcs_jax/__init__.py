@@ -16,6 +16,8 @@ from ._allocation import RiskAllocation as RiskAllocation  # noqa: E402
 from ._certificate import Certificate as Certificate  # noqa: E402
 from ._certify import CertifyResult as CertifyResult  # noqa: E402
 from ._certify import certify as certify  # noqa: E402
+from ._checks import read_checks as read_checks  # noqa: E402
+from ._checks import run_checks as run_checks  # noqa: E402
 from ._cluster import check_many as check_many  # noqa: E402
 from ._cluster import verify_many as verify_many  # noqa: E402
 from ._devices import use_host_devices as use_host_devices  # noqa: E402
@@ -44,6 +46,7 @@ from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
 from ._probability import wilson as wilson  # noqa: E402
 from ._report import ReportEntry as ReportEntry  # noqa: E402
 from ._report import report_sampling as report_sampling  # noqa: E402
+from ._report import write_check_report as write_check_report  # noqa: E402
 from ._report import write_report as write_report  # noqa: E402
 from ._sequential import SequentialTest as SequentialTest  # noqa: E402
 from ._sequential import look_schedule as look_schedule  # noqa: E402

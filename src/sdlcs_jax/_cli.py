@@ -389,6 +389,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="OUT",
         help="also write the results as JSON (format sdlcs-check/1)",
     )
+    ch.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write a static HTML report: each entry's interval at the stopping time "
+        "against its delta, MISMATCHes first (needs matplotlib)",
+    )
     ch.add_argument("--quiet", action="store_true", help="no progress bars")
 
     co = add(
@@ -543,11 +550,22 @@ def _fmt_p(p: float) -> str:
 
 
 def _table(rows: list[list[str]], header: list[str]) -> str:
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows, strict=True)]
-    line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
-    out = [line, "  ".join("-" * w for w in widths)]
-    out += ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
-    return "\n".join(out)
+    """The rows under their header, in aligned columns (rich), plain text at any width."""
+    import io
+
+    from rich.box import Box
+    from rich.console import Console
+    from rich.table import Table
+
+    rule = Box("    \n    \n -- \n    \n    \n    \n    \n    \n", ascii=True)
+    table = Table(box=rule, show_edge=False, pad_edge=False, padding=(0, 1, 0, 0), header_style="")
+    for name in header:
+        table.add_column(name, no_wrap=True)
+    for row in rows:
+        table.add_row(*(str(c) for c in row))
+    out = io.StringIO()  # no terminal: no colour, no wrapping, the same text in a pipe
+    Console(file=out, width=10_000, color_system=None, emoji=False, markup=False).print(table)
+    return "\n".join(line.rstrip() for line in out.getvalue().splitlines())
 
 
 # --- commands ------------------------------------------------------------------------------
@@ -732,7 +750,7 @@ def _verify_row(path: Path, plan, report) -> list[str]:
         f"[{_fmt_p(lo)}, {_fmt_p(hi)}]",
         report.verdict,
         str(report.lcp_failures),
-        f"{report.mode_agreement:.3f}",
+        f"{report.mode_agreement_acting:.3f}",
         f"{report.replay_max_dev:.2e}",
         f"{report.rollouts_per_s / 1e3:,.0f}k",
     ]
@@ -754,23 +772,8 @@ _VERIFY_HEADER = [
 ]
 
 
-def _result_record(path: Path, plan, report, seed: int) -> dict:
-    rec = report.to_dict()
-    rec.update(
-        {
-            "plan": str(path),
-            "system": plan.system.name,
-            "method": plan.method,
-            "plan_status": plan.status,
-            "seed": seed,
-        }
-    )
-    return rec
-
-
 def _cmd_verify(args) -> int:
-    from . import __version__
-    from ._plan_io import REPORT_FORMAT, write_json_atomic
+    from ._report import VerifyRecord, verify_document, write_document
     from ._verify import FAIL, INCONCLUSIVE, verify
     from .contact import parse
 
@@ -811,7 +814,7 @@ def _cmd_verify(args) -> int:
     for path, plan, report in zip(files, plans, verified, strict=True):
         row = _verify_row(path, plan, report)
         rows.append(row if model.is_exact else [*row, report.contact_model])
-        records.append(_result_record(path, plan, report, args.seed))
+        records.append(VerifyRecord(str(path), plan, report))
         reports.append(report)
     print(_table(rows, _VERIFY_HEADER if model.is_exact else [*_VERIFY_HEADER, "contact"]))
     print(
@@ -826,31 +829,34 @@ def _cmd_verify(args) -> int:
     cert_lines, cert_bad = _certificate_lines(files, plans, args.recheck_certificate)
     if cert_lines:
         print("\n" + "\n".join(cert_lines))
-    if any(r["delta"] is None for r in records):
+    slacks = sorted({c for r in reports for c in r.mode_channels_left_out})
+    if slacks:
+        print(
+            "modes: samples whose contact modes equal the plan's at every step, jointly over "
+            "the channels whose force acts on the state (left out: the slack(s) "
+            f"{', '.join(slacks)}, "
+            "whose mode a sticking LCP leaves free; per channel in --json and the report)."
+        )
+    if any(r.report.planned_delta is None for r in records):
         print(
             "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "
             "judge it with `sdlcs check` and a delta of your own."
         )
     if args.json_out:
-        _write(
-            write_json_atomic,
-            args.json_out,
-            {
-                "format": REPORT_FORMAT,
-                "sdlcs_version": __version__,
-                "samples": args.samples,
-                "seed": args.seed,
-                "confidence": args.confidence,
-                "events": args.events,
-                "contact_model": model.name,
-                "results": records,
-            },
+        document = verify_document(
+            records,
+            samples=args.samples,
+            seed=args.seed,
+            confidence=args.confidence,
+            events=args.events,
+            contact_model=model.name,
         )
+        _write(write_document, args.json_out, document)
     if args.report:
         print(f"HTML report: {_write_report(args.report, files, plans, reports)}")
-    if any(r["verdict"] == FAIL for r in records) or cert_bad:
+    if any(r.verdict == FAIL for r in reports) or cert_bad:
         return EXIT_FAIL
-    return EXIT_UNDECIDED if any(r["verdict"] == INCONCLUSIVE for r in records) else EXIT_OK
+    return EXIT_UNDECIDED if any(r.verdict == INCONCLUSIVE for r in reports) else EXIT_OK
 
 
 def _verify_on_cluster(args, files, settings: dict) -> list:
@@ -907,6 +913,21 @@ def _write_report(out_dir: str, files: list[Path], plans, reports: Iterable) -> 
         raise UsageError(f"cannot write the report: {exc}") from None
 
 
+def _write_check_report(out_dir: str, path: Path, outcomes, args, bound: float) -> Path:
+    from ._report import write_check_report
+
+    try:
+        return write_check_report(
+            out_dir,
+            outcomes,
+            checks_file=path,
+            familywise=args.familywise,
+            family_error_bound=bound,
+        )
+    except OSError as exc:
+        raise UsageError(f"cannot write the report: {exc}") from None
+
+
 def _cmd_report(args) -> int:
     from ._report import VERDICT_ORDER
     from ._verify import verify
@@ -929,9 +950,8 @@ def _cmd_report(args) -> int:
 
 
 def _cmd_check(args) -> int:
-    from . import __version__
     from ._checks import ChecksFileError, family_error_bound, read_checks, run_checks
-    from ._plan_io import write_json_atomic
+    from ._report import check_document, write_document
     from ._verify import planned_delta
 
     path = Path(args.checks)
@@ -949,6 +969,8 @@ def _cmd_check(args) -> int:
                 f"{path}: check[{i}]: a {plan.method!r} plan promises no violation "
                 "probability; give the bound to test as delta"
             )
+    if args.report:
+        _report_ready(args.report, 0)
     outcomes = run_checks(specs, plans, familywise=args.familywise, progress=_progress(args))
     rows = []
     for o in outcomes:
@@ -992,18 +1014,12 @@ def _cmd_check(args) -> int:
         f"({args.familywise}): P(any wrong verdict) <= {bound:.3g}."
     )
     if args.json_out:
-        _write(
-            write_json_atomic,
-            args.json_out,
-            {
-                "format": "sdlcs-check/1",
-                "sdlcs_version": __version__,
-                "checks": str(path),
-                "familywise": args.familywise,
-                "family_error_bound": bound,
-                "results": [o.to_dict() for o in outcomes],
-            },
+        document = check_document(
+            path, outcomes, familywise=args.familywise, family_error_bound=bound
         )
+        _write(write_document, args.json_out, document)
+    if args.report:
+        print(f"HTML report: {_write_check_report(args.report, path, outcomes, args, bound)}")
     if contradictions:
         return EXIT_FAIL
     return EXIT_UNDECIDED if undecided else EXIT_OK

@@ -18,7 +18,6 @@ import collections
 import dataclasses
 import hashlib
 import math
-import sys
 import time
 from typing import Any
 
@@ -30,6 +29,7 @@ from ._lcs import model_digest
 from ._options import EVENTS, UNPROMISED_METHODS, check_choice
 from ._plan import Plan
 from ._probability import clopper_pearson, wilson
+from ._progress import Progress as _Progress
 from ._sequential import FAIL, INCONCLUSIVE, PASS, SequentialTest, look_schedule
 from .contact import AbstractContactModel
 from .contact import parse as parse_contact_model
@@ -75,7 +75,9 @@ class Report:
     $\bar y \ge \epsilon + \eta\psi$). Where an LCP has several solutions (a sticking
     friction cone: $\lambda_+ = \lambda_-$ is free), the realised $y$ of the slack channels
     depends on the solver's choice among equivalent solutions, so a disagreement on those
-    channels can be one of representation, not of motion: read `mode_agreement_per_channel`.
+    channels can be one of representation, not of motion: read `mode_agreement_per_channel`,
+    or `mode_agreement_acting`, which leaves out every channel whose force does not enter the
+    dynamics (a zero column of C: the slack, whose mode a sticking LCP leaves free).
     """
 
     samples: int
@@ -112,6 +114,9 @@ class Report:
     # open-loop plan (its inputs lie within the bounds: nothing to clip)
     saturation: np.ndarray | None = None
     contact_model: str = "exact"  # the simulator's contact model (`sdlcs_jax.contact`)
+    # as mode_agreement, jointly over the channels whose force acts on the state only
+    mode_agreement_acting: float | None = None
+    mode_channels_left_out: tuple[str, ...] = ()  # the slacks left out of it
 
     @property
     def verdict(self) -> str:
@@ -146,6 +151,8 @@ class Report:
             "failed_solves": self.failed_solves,
             "mode_agreement": self.mode_agreement,
             "mode_agreement_per_channel": dict(self.mode_agreement_per_channel),
+            "mode_agreement_acting": self.mode_agreement_acting,
+            "mode_channels_left_out": list(self.mode_channels_left_out),
             "multiple_solution_lcps": self.multiple_solution_lcps,
             "nominal_replay_max_dev": self.replay_max_dev,
             "nominal_replay_dev": self.replay_dev.tolist(),
@@ -158,7 +165,8 @@ class Report:
             "rollouts_per_s": self.rollouts_per_s,
             # a feedback plan only: an open-loop plan's summary is as it always was
             **({} if self.saturation is None else {"saturation": self.saturation.tolist()}),
-            "contact_model": self.contact_model,
+            # a non-exact contact model only: an exact-model summary is as it always was
+            **({} if self.contact_model == "exact" else {"contact_model": self.contact_model}),
         }
 
 
@@ -268,28 +276,6 @@ def _compiled(
         run, blocks = _rollout.chunk_counter(spec, blocks_per_device)
         _COMPILED[key] = _CompiledRunner(spec, run, blocks, _rollout.replayer(spec))
     return _COMPILED[key]
-
-
-class _Progress:
-    def __init__(self, total: int, label: str, enabled: bool | None):
-        self.enabled = sys.stderr.isatty() if enabled is None else bool(enabled)
-        self.total, self.label, self.start = total, label, time.perf_counter()
-
-    def update(self, done: int) -> None:
-        if not self.enabled:
-            return
-        rate = done / max(time.perf_counter() - self.start, 1e-9)
-        frac = min(done / max(self.total, 1), 1.0)
-        bar = "#" * int(30 * frac)
-        sys.stderr.write(
-            f"\r{self.label} [{bar:<30}] {done:>10,}/{self.total:,} {rate / 1e3:8.0f} k/s"
-        )
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
 
 
 def _validate(samples, confidence, events):
@@ -508,6 +494,10 @@ def verify(
         bands=bands,
         saturation=np.asarray(c.saturated) / n if plan.has_feedback else None,
         contact_model=contact.name,
+        mode_agreement_acting=float(c.mode_agree_acting) / n,
+        mode_channels_left_out=tuple(
+            name for name, a in zip(plan.system.contact_names, spec.acting, strict=True) if not a
+        ),
     )
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .._plan_io import load_plan, write_json_atomic, write_text_atomic
+from .._atomic import write_json_atomic, write_text_atomic
+from .._plan_io import load_plan
 from .._probability import clopper_pearson
 from .._verify import verify
 from ..contact import AbstractContactModel

@@ -1,0 +1,73 @@
+"""`sdlcs`: plan, verify, check and compare from the command line (thin over the public API).
+
+One module per command family; `_common` holds what they share, `_arguments` the parser.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from ._arguments import parser as _parser  # (also the tests' route to --help)
+from ._check_cmd import _cmd_check, _cmd_compare
+from ._common import EXIT_CRASH, EXIT_FAIL, EXIT_OK, EXIT_UNDECIDED, EXIT_USAGE, UsageError
+from ._common import table as _table  # noqa: F401  (the tests import it from here)
+from ._plan_cmd import _cmd_paper_plans, _cmd_plan, _cmd_systems
+from ._verify_cmd import _cmd_report, _cmd_verify
+
+__all__ = [
+    "EXIT_CRASH",
+    "EXIT_FAIL",
+    "EXIT_OK",
+    "EXIT_UNDECIDED",
+    "EXIT_USAGE",
+    "UsageError",
+    "main",
+]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    from .._devices import use_host_devices
+
+    use_host_devices()  # one XLA device per core: verify shards its samples over them
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0), or a usage error argparse has reported (2)
+        return exc.code if isinstance(exc.code, int) else 2
+    if args.version:
+        from .. import __version__
+
+        print(f"sdlcs {__version__}")
+        return 0
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return {
+            "plan": _cmd_plan,
+            "verify": _cmd_verify,
+            "report": _cmd_report,
+            "check": _cmd_check,
+            "compare": _cmd_compare,
+            "systems": _cmd_systems,
+            "paper-plans": _cmd_paper_plans,
+        }[args.command](args)
+    except UsageError as exc:
+        print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except Exception as exc:  # a crash: its own status, never a verdict's
+        if getattr(args, "verbose", False):
+            import traceback
+
+            traceback.print_exc()
+        line = str(exc).splitlines()[0] if str(exc) else ""
+        print(
+            f"sdlcs {args.command}: internal error: {type(exc).__name__}: {line}"
+            + ("" if getattr(args, "verbose", False) else " (--verbose for the traceback)"),
+            file=sys.stderr,
+        )
+        return EXIT_CRASH
+
+
+# --- helpers -------------------------------------------------------------------------------

@@ -1,0 +1,377 @@
+"""The `sdlcs` argument parser: every command, its options and its `--help`."""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+
+from .._options import (
+    CONTACT_FORMS,
+    EVENTS,
+    FAMILYWISE,
+    FEEDBACK_MODES,
+    METHODS,
+    SIGMA_X_MODES,
+    SIGMA_Y_MODES,
+)
+from ._common import (
+    CONTACT_MODEL_HELP,
+    Parser,
+    contact_model_arg,
+    delta_arg,
+    delta_z_arg,
+    gap_arg,
+    horizon_arg,
+    integer_arg,
+    nonneg_arg,
+    positive_arg,
+    samples_arg,
+    seconds_arg,
+    seed_arg,
+    time_limit_arg,
+    unit_arg,
+)
+
+EXAMPLES = {
+    "plan": "sdlcs plan sliding_box --delta 0.1 -o verify/plans/sliding_box_miqpcc_d0.1.json",
+    "verify": "sdlcs verify verify/plans --samples 100000 --json report.json",
+    "report": "sdlcs report verify/plans -o report",
+    "check": "sdlcs check verify/checks.toml",
+    "compare": "sdlcs compare cartpole_softwalls --samples 100000 --out docs/results",
+    "systems": "sdlcs systems",
+    "paper-plans": "sdlcs paper-plans --out verify/plans",
+}
+
+
+DESCRIPTION = """\
+Chance-constrained plans for stochastic linear complementarity systems, and their honest
+Monte Carlo verification.
+
+  plan     solve the paper's MIQPCC (or a baseline) for a benchmark and store the plan
+  verify   estimate each stored plan's violation probability with an exact interval
+  report   verify plans and write a static HTML report with figures
+  check    CI gate: sequential PASS/FAIL tests listed in a checks.toml
+  compare  the paper's Tables I-III: every method, one verifier, one seed
+  systems  the benchmark systems and every value the paper leaves unstated
+  paper-plans  (re)generate the stored plans of verify/plans at the paper's settings
+
+Exit status: 0 all good; 1 a plan FAILS (verify) or a decided verdict differs from the
+expected one (check), or planning failed (plan); 2 unusable input (a malformed plan or checks
+file, an unknown system, a bad option); 3 undecided: a plan is INCONCLUSIVE (verify) or a check
+spent its budget without deciding where a decision was expected (check), and nothing failed;
+4 an internal error (a crash: never a verdict's status; one line on stderr, the traceback
+with --verbose, which every command takes).
+"""
+
+
+def parser() -> argparse.ArgumentParser:
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = Parser(
+        prog="sdlcs",
+        description=DESCRIPTION,
+        epilog="examples:\n" + "\n".join(f"  {v}" for v in EXAMPLES.values()),
+        formatter_class=fmt,
+    )
+    p.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--verbose", action="store_true", help="on an internal error, print the traceback"
+    )
+
+    def add(name, help_, description):
+        return sub.add_parser(
+            name,
+            help=help_,
+            description=textwrap.dedent(description),
+            epilog=f"example:\n  {EXAMPLES[name]}",
+            formatter_class=fmt,
+            parents=[common],
+            conflict_handler="resolve",  # a command may define its own --verbose
+        )
+
+    pl = add(
+        "plan",
+        "plan a benchmark and write the plan file",
+        """\
+        Plan SYSTEM at joint violation probability DELTA and write a self-contained plan
+        file (JSON, format sdlcs-plan/1). Methods: miqpcc (the paper's chance-constrained
+        MIQP, default), nominal (noise-free contact-implicit MIQP), erm (Drnach and Zhao
+        2021), ccc (Drnach, Zhang and Zhao 2021).""",
+    )
+    pl.add_argument("system", help="benchmark name (see `sdlcs systems`)")
+    pl.add_argument("--delta", type=delta_arg, required=True, help="joint violation probability")
+    pl.add_argument("--method", default="miqpcc", choices=METHODS)
+    pl.add_argument("--solver", default="SCIP", help="cvxpy MIQP solver (default SCIP)")
+    pl.add_argument(
+        "--time-limit",
+        type=time_limit_arg,
+        default=60.0,
+        metavar="SECONDS",
+        help="solver time limit in all (default 60, as paper-plans; 'none': no limit); at the "
+        "limit the best plan found is written with its gap (status time_limit)",
+    )
+    pl.add_argument("--mip-gap", type=gap_arg, default=1e-4, help="relative MIP gap (1e-4)")
+    pl.add_argument("--beta", type=nonneg_arg, default=1e3, help="ERM weight (erm, ccc)")
+    pl.add_argument(
+        "--delta-z",
+        type=delta_z_arg,
+        default=0.5,
+        help="CCC risk Delta_z (ccc; in [0.5, 1): below 0.5 no contact is possible)",
+    )
+    pl.add_argument("--sigma-y", choices=SIGMA_Y_MODES, default=None)
+    pl.add_argument(
+        "--contact",
+        choices=CONTACT_FORMS,
+        default="paper",
+        help="contact form: the paper's epsilon band, or y = 0 as the exact LCP",
+    )
+    pl.add_argument(
+        "--sigma-x",
+        choices=SIGMA_X_MODES,
+        default="paper",
+        help="state covariance: the paper's (lambda deterministic), or along the plan's own "
+        "contact modes, re-planned to a fixed point (miqpcc)",
+    )
+    pl.add_argument(
+        "--feedback",
+        choices=FEEDBACK_MODES,
+        default="none",
+        help="none: the paper's open-loop inputs; lqr: a policy, inputs planned with TV-LQR "
+        "gains along the plan's modes (closed-loop covariance, input chance constraints; "
+        "miqpcc; docs/feedback.md)",
+    )
+    pl.add_argument("--u-bound", type=positive_arg, default=None, help="override the input bound")
+    pl.add_argument(
+        "--lambda-u",
+        type=positive_arg,
+        nargs="+",
+        default=None,
+        metavar="L",
+        help="lambda upper bound, one value or one per channel",
+    )
+    pl.add_argument("--horizon", type=horizon_arg, default=None, help="override the horizon N")
+    pl.add_argument("-o", "--output", required=True, help="plan file to write")
+    pl.add_argument(
+        "--quiet", action="store_true", help="no progress and no summary line (errors only)"
+    )
+    pl.add_argument(
+        "--verbose", action="store_true", help="the solvers' own logs (CVXPY, SCIP) on stdout"
+    )
+    cg = pl.add_argument_group(
+        "certified plans (miqpcc)",
+        "--certify: calibrate the plan's back-offs on samples of calibration seeds, then "
+        "certify P(violation) <= DELTA on fresh samples of an independent certificate seed "
+        "(docs/certify.md). A plan that fails its certificate is not written (exit 1).",
+    )
+    cg.add_argument("--certify", action="store_true", help="calibrate and certify the plan")
+    cg.add_argument(
+        "--calibration-samples", type=samples_arg, default=50_000, help="per calibration (5e4)"
+    )
+    cg.add_argument("--calibration-seed", type=seed_arg, default=1, help="first calibration seed")
+    cg.add_argument(
+        "--certificate-samples", type=samples_arg, default=100_000, help="certificate rollouts"
+    )
+    cg.add_argument("--certificate-seed", type=seed_arg, default=1_000_003)
+    cg.add_argument(
+        "--certificate-method", choices=("clopper_pearson", "sequential"), default="clopper_pearson"
+    )
+    cg.add_argument(
+        "--certify-iterations", type=horizon_arg, default=6, help="most re-plans of the loop (6)"
+    )
+
+    ve = add(
+        "verify",
+        "Monte Carlo verification of stored plans",
+        """\
+        Verify every plan file given (directories are searched for *.json). Prints one row
+        per plan: the planned Delta, the estimated violation probability with its exact
+        (Clopper-Pearson) interval, and the verdict: PASS if the interval lies below Delta,
+        FAIL if above, INCONCLUSIVE otherwise; NO_DELTA for nominal, ERM and CCC plans,
+        which promise no violation probability (test them with `sdlcs check` and a delta).
+        Each plan draws its own random numbers, derived from --seed and the plan's content.
+        Exit status 1 if any plan FAILS, else 3 if any is INCONCLUSIVE (raise --samples),
+        else 0; 2 on unusable input.""",
+    )
+    ve.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
+    ve.add_argument("--samples", type=samples_arg, default=100_000, help="rollouts per plan (1e5)")
+    ve.add_argument("--seed", type=seed_arg, default=0)
+    ve.add_argument("--confidence", type=unit_arg, default=0.95)
+    ve.add_argument(
+        "--events",
+        choices=EVENTS,
+        default="all",
+        help="which constraints count: all (default) or the terminal set",
+    )
+    ve.add_argument(
+        "--json",
+        dest="json_out",
+        default=None,
+        metavar="OUT",
+        help="also write a JSON report (format sdlcs-report/1)",
+    )
+    ve.add_argument(
+        "--recheck-certificate",
+        action="store_true",
+        help="re-run each certified plan's certificate samples and compare the counts "
+        "(exit 1 on a mismatch)",
+    )
+    ve.add_argument(
+        "--count-solutions",
+        action="store_true",
+        help="count LCPs with several solutions (slower; enumeration)",
+    )
+    ve.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write the HTML report of `sdlcs report` to DIR (exact contact model only)",
+    )
+    ve.add_argument(
+        "--contact-model",
+        type=contact_model_arg,
+        default=None,
+        metavar="MODEL",
+        help=CONTACT_MODEL_HELP,
+    )
+    ve.add_argument("--quiet", action="store_true", help="no progress bars")
+    where = ve.add_mutually_exclusive_group()
+    where.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="count the samples on the Dask cluster of this scheduler, e.g. tls://host:8786 "
+        "(needs sdlcs_jax[cluster]; same numbers; see docs/cluster.md: never expose an "
+        "unsecured scheduler)",
+    )
+    where.add_argument(
+        "--local-cluster",
+        type=integer_arg("a positive number of workers", 1, 1024),
+        default=None,
+        metavar="N",
+        help="count the samples on a local Dask cluster of N worker processes (127.0.0.1 only)",
+    )
+
+    rp = add(
+        "report",
+        "verify plans and write a static HTML report",
+        """\
+        Verify every plan file given (directories are searched for *.json) as `sdlcs
+        verify` does, and write a self-contained HTML report to DIR: DIR/index.html lists
+        the plans, FAILs first, and plots the obtained against the planned Delta; a page
+        per plan shows the sampled trajectories against the state bounds, where and when
+        the violations happen, the input and contact-force plans, mode agreement, the
+        noise-free replay against the plan, and the plan's settings and provenance. It
+        opens from the file: no server, no network. Every plan file is validated before
+        any work; the report is written whole or not at all, and DIR must be new, empty
+        or an earlier report. Needs matplotlib: pip install 'sdlcs_jax[report]'.
+        Exit status 0 once written, FAILs included (gate CI with `sdlcs check`).""",
+    )
+    rp.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
+    rp.add_argument("-o", "--output", required=True, metavar="DIR", help="report directory")
+    rp.add_argument("--samples", type=samples_arg, default=100_000, help="rollouts per plan (1e5)")
+    rp.add_argument("--seed", type=seed_arg, default=0)
+    rp.add_argument("--quiet", action="store_true", help="no progress bars, no summary line")
+
+    ch = add(
+        "check",
+        "run the sequential CI checks of a checks.toml",
+        """\
+        Each [[check]] entry names a plan (relative to the TOML file), the bound delta
+        (default: the plan's Delta), confidence, max_samples, seed, events and the
+        expected verdict (PASS, FAIL or INCONCLUSIVE). The anytime-valid sequential test
+        looks at fixed sample counts (1024 * ceil(2^(j/4)), then max_samples) and stops as
+        soon as it decides; a decision is wrong with probability at most 1 - confidence.
+        Each row shows the samples and looks used and the confidence sequence's interval
+        at the stopping time (each end a one-sided bound at the confidence, valid although
+        the test stopped when it had decided).
+
+        Exit status: 0 every verdict as expected; 1 a decided verdict (PASS or FAIL) differs
+        from the expected one; 3 no contradiction, but an entry ran out of budget
+        (INCONCLUSIVE) where a decision was expected: raise its max_samples and re-run with
+        the same seed (that continues the same test, and keeps its guarantee). Do not
+        re-run with new seeds until it passes: each new seed is a new chance of a wrong
+        verdict, and the guarantee is void.""",
+    )
+    ch.add_argument("checks", help="path to checks.toml")
+    ch.add_argument(
+        "--familywise",
+        choices=FAMILYWISE,
+        default="none",
+        help="bonferroni: test each of the m entries at (1 - confidence) / m, so that the "
+        "probability of any wrong verdict in the file is at most 1 - confidence",
+    )
+    ch.add_argument(
+        "--json",
+        dest="json_out",
+        default=None,
+        metavar="OUT",
+        help="also write the results as JSON (format sdlcs-check/1)",
+    )
+    ch.add_argument(
+        "--report",
+        default=None,
+        metavar="DIR",
+        help="also write a static HTML report: each entry's interval at the stopping time "
+        "against its delta, MISMATCHes first (needs matplotlib)",
+    )
+    ch.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    co = add(
+        "compare",
+        "the paper's comparison table for one benchmark",
+        """\
+        Plan every method at the paper's settings (MIQPCC at the paper's Delta values, the
+        nominal noise-free plan, ERM at beta = 1e3, 1e4, 1e5, CCC at Delta_z = 0.5), or
+        load them from --plans,
+        verify each with the same sample count and seed, on all constraints and on the
+        terminal set alone (as the paper judges its baselines), and write Markdown and
+        JSON tables.""",
+    )
+    co.add_argument("system")
+    co.add_argument("--samples", type=samples_arg, default=100_000)
+    co.add_argument("--seed", type=seed_arg, default=0)
+    co.add_argument("--plans", default=None, help="directory of stored plans to reuse")
+    co.add_argument("--time-limit", type=seconds_arg, default=60.0, help="per MIQP solve [s]")
+    co.add_argument("--out", default=".", help="directory for <system>.md and <system>.json")
+    co.add_argument(
+        "--contact-model",
+        type=contact_model_arg,
+        default=None,
+        metavar="MODEL",
+        help=CONTACT_MODEL_HELP,
+    )
+    co.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    add("systems", "list the benchmark systems", "List the benchmarks and their chosen values.")
+
+    pp = add(
+        "paper-plans",
+        "plan every benchmark at the paper's settings",
+        """\
+        Plan the three benchmarks at every Delta of the paper's tables (MIQPCC), the
+        nominal noise-free plan and the baselines (ERM at beta = 1e3, 1e4, 1e5; CCC at
+        Delta_z = 0.5), writing one plan file each, named
+        <system>_<method>[_lcp]_<d|b|z><value>.json (<system>_nominal[_lcp].json for the
+        nominal plan; _lcp: contact="lcp"). This is how verify/plans is made.""",
+    )
+    pp.add_argument("--out", default="verify/plans", help="directory (default verify/plans)")
+    pp.add_argument("--systems", nargs="+", default=None, metavar="SYSTEM")
+    pp.add_argument(
+        "--methods",
+        nargs="+",
+        default=list(METHODS),
+        choices=METHODS,
+        help="methods to plan (default all four)",
+    )
+    pp.add_argument(
+        "--contacts",
+        nargs="+",
+        default=list(CONTACT_FORMS),
+        choices=CONTACT_FORMS,
+        help="MIQPCC and nominal contact forms to plan (default both)",
+    )
+    pp.add_argument("--time-limit", type=seconds_arg, default=60.0, help="per MIQP solve [s] (60)")
+    pp.add_argument("--quiet", action="store_true", help="no line per plan written")
+    return p

@@ -1,0 +1,185 @@
+"""`sdlcs plan` (with `--certify` and the progress line), `sdlcs systems`, `sdlcs paper-plans`."""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+from ._common import EXIT_FAIL, UsageError, fmt_p, write_or_fail
+
+
+def _task_options(args) -> dict:
+    opts = {}
+    if args.sigma_y is not None:
+        opts["sigma_y"] = args.sigma_y
+    if args.lambda_u is not None:
+        opts["lambda_u"] = args.lambda_u[0] if len(args.lambda_u) == 1 else tuple(args.lambda_u)
+    if args.horizon is not None:
+        opts["horizon"] = args.horizon
+    if args.u_bound is not None:
+        opts["u_bound"] = args.u_bound
+    return opts
+
+
+def _cmd_plan(args) -> int:
+    from .. import systems
+    from .._errors import PlanningError
+    from .._plan_io import save_plan
+    from ..planners import make_plan
+
+    if args.system not in systems.names():
+        raise UsageError(f"unknown system {args.system!r}; expected one of {systems.names()}")
+    try:
+        system, task = systems.get(args.system, args.delta, **_task_options(args))
+    except (ValueError, TypeError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.certify:
+        return _certify_plan(args, system, task)
+    try:
+        plan = make_plan(
+            system,
+            task,
+            args.method,
+            solver=args.solver,
+            time_limit=args.time_limit,
+            mip_gap=args.mip_gap,
+            beta=args.beta,
+            delta_z=args.delta_z,
+            contact=args.contact,
+            sigma_x=args.sigma_x,
+            feedback=args.feedback,
+            verbose=args.verbose,
+            **_plan_progress(args),
+        )
+    except PlanningError as exc:
+        # the message carries the pre-check's summary (`exc.diagnosis` has every finding)
+        _ProgressLine.close(args)
+        print(f"sdlcs plan: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:  # a setting the option types above do not catch
+        raise UsageError(str(exc)) from None
+    finally:
+        _ProgressLine.close(args)
+    write_or_fail(save_plan, plan, args.output)
+    if not args.quiet:
+        print(
+            f"{args.output}: {plan.method} {args.system} delta={task.delta} "
+            f"status={plan.status} objective={plan.objective:.6g} gap={plan.gap:.2g} "
+            f"time={plan.solve_time:.1f}s solver={plan.solver}"
+        )
+    return 0
+
+
+def _certify_plan(args, system, task) -> int:
+    """`sdlcs plan --certify`: the certified plan is written only where it PASSes."""
+    from .._certify import certify
+    from .._errors import PlanningError
+    from .._plan_io import save_plan
+
+    if args.method != "miqpcc":
+        raise UsageError("--certify: only --method miqpcc plans are calibrated and certified")
+    try:
+        result = certify(
+            system,
+            task,
+            contact=args.contact,
+            time_limit=20.0 if args.time_limit is None else args.time_limit,
+            calibration_samples=args.calibration_samples,
+            calibration_seed=args.calibration_seed,
+            certificate_samples=args.certificate_samples,
+            certificate_seed=args.certificate_seed,
+            method=args.certificate_method,
+            iterations=args.certify_iterations,
+            solver=args.solver,
+            mip_gap=args.mip_gap,
+        )
+    except PlanningError as exc:
+        print(f"sdlcs plan: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    c = result.certificate
+    line = (
+        f"certificate {c.verdict}: {c.violations} of {c.samples:,} violated (seed {c.seed}), "
+        f"{c.confidence:.0%} interval [{fmt_p(c.interval[0])}, {fmt_p(c.interval[1])}] vs "
+        f"delta={task.delta}; {c.iterations} planner runs, stop: {result.stop_reason}; "
+        f"cost {result.plan.objective:.6g} (uniform plan {result.uniform.objective:.6g})"
+    )
+    if not result.certified:
+        print(f"sdlcs plan: not certified, no plan written: {line}", file=sys.stderr)
+        return EXIT_FAIL
+    write_or_fail(save_plan, result.plan, args.output)
+    if not args.quiet:
+        print(f"{args.output}: {line}")
+    return 0
+
+
+class _ProgressLine:
+    """One line on stderr, rewritten in place while the MIQP solver runs (a terminal only):
+    elapsed seconds, the incumbent's cost, the dual bound and the gap."""
+
+    def __init__(self, stream):
+        self.stream, self.start, self.width = stream, time.perf_counter(), 0
+
+    def __call__(self, p) -> None:
+        cost = "-" if not math.isfinite(p.incumbent) else f"{p.incumbent:.6g}"
+        bound = "-" if not math.isfinite(p.bound) else f"{p.bound:.6g}"
+        gap = "-" if not math.isfinite(p.gap) else f"{100 * p.gap:.2f} %"
+        text = (
+            f"sdlcs plan: {time.perf_counter() - self.start:6.1f} s  incumbent {cost}  "
+            f"bound {bound}  gap {gap}"
+        )
+        self.stream.write("\r" + text.ljust(self.width))
+        self.stream.flush()
+        self.width = len(text)
+
+    @staticmethod
+    def close(args) -> None:
+        line = getattr(args, "_progress_line", None)
+        if line is not None and line.width:
+            line.stream.write("\r" + " " * line.width + "\r")
+            line.stream.flush()
+            line.width = 0
+
+
+def _plan_progress(args) -> dict:
+    """The `progress` option of `sdlcs plan`: a line on stderr where it is a terminal (and
+    neither --quiet nor --verbose), else none (the MIQP planners only)."""
+    if args.quiet or args.verbose or args.method not in ("miqpcc", "nominal"):
+        return {}
+    if not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()):
+        return {}
+    args._progress_line = _ProgressLine(sys.stderr)
+    return {"progress": args._progress_line}
+
+
+def _cmd_systems(args) -> int:
+    from .. import systems
+
+    for name in systems.names():
+        b = systems.benchmark(name)
+        print(f"{name}  (paper Table {b.table}): {b.summary}")
+        print(f"  paper Delta values: {', '.join(f'{d:g}' for d in b.paper_deltas)}")
+        for key, (value, why) in b.unstated.items():
+            shown = "none" if value is None else value
+            print(f"  unstated {key} = {shown}: {why}")
+    return 0
+
+
+def _cmd_paper_plans(args) -> int:
+    from .. import systems
+    from ..paper import write_paper_plans
+
+    for name in args.systems or ():
+        if name not in systems.names():
+            raise UsageError(f"unknown system {name!r}; expected one of {systems.names()}")
+    write_paper_plans(
+        args.out,
+        args.systems,
+        args.methods,
+        contacts=args.contacts,
+        time_limit=args.time_limit,
+        log=(lambda *_: None) if args.quiet else print,
+    )
+    return 0

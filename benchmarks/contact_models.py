@@ -44,7 +44,7 @@ def xla_cost(plan, spec: str) -> dict:
     from sdlcs_jax import _rollout, _verify
 
     model = sj.contact.parse(spec)
-    entry = _verify._compiled(plan, "all", None, False, 1, model)
+    entry = _verify.compiled_runner(plan, "all", None, False, 1, model)
     dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
     args = (_verify.sample_key(plan, 0), jnp.int32(0), dyn, jnp.int32(1 << 20))
     cost = entry.run.lower(*args).compile().cost_analysis()

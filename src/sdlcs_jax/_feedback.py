@@ -31,7 +31,7 @@ from ._lcs import SDLCS
 from ._plan import Plan
 from ._simulate import Trajectory, contact_modes
 from ._task import Task
-from .lcp._numpy_lemke import SUCCESS, lemke
+from .lcp import numpy_lemke
 
 __all__ = [
     "ClosedLoop",
@@ -241,7 +241,7 @@ def simulate_policy(plan: Plan, *, params=None, x0=None, w=None, v=None, K=None)
     for k in range(N):
         u = np.clip(ubar[k] + K[k] @ (x[k] - xbar[k]), lo, hi)
         q = m["D"] @ x[k] + m["E"] @ u + m["h"] + v[k]
-        lam[k], y[k], status, _ = lemke(m["F"], q)
-        ok &= status == SUCCESS
+        lam[k], y[k], status, _ = numpy_lemke(m["F"], q)
+        ok &= status == "success"  # numpy_lemke's status of a solved LCP
         x[k + 1] = m["A"] @ x[k] + m["B"] @ u + m["C"] @ lam[k] + m["g"] + w[k]
     return Trajectory(x, lam, y, contact_modes(y, task.epsilon), bool(ok))

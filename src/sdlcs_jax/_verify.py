@@ -259,7 +259,7 @@ def _structure_key(plan: Plan, events: str, solver, count: bool, contact=None) -
     )
 
 
-def _compiled(
+def compiled_runner(
     plan: Plan,
     events: str,
     solver,
@@ -320,7 +320,7 @@ class _Runner:
         first_block=0,
     ):
         bpd = _blocks_per_device(chunk_size)
-        self.entry = _compiled(plan, events, solver, count, bpd, contact)
+        self.entry = compiled_runner(plan, events, solver, count, bpd, contact)
         self.spec = self.entry.spec
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z, *_policy(plan))
         self.key = sample_key(plan, seed)

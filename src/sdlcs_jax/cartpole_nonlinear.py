@@ -161,9 +161,9 @@ def _block(spec, key, block, dyn, substeps, fixed, dt, physics):
 
 def _spec(plan: Plan, events: str) -> _rollout.RolloutSpec:
     # the verifier's cached spec of this plan's structure: one compilation per structure
-    from ._verify import _compiled
+    from ._verify import compiled_runner
 
-    return _compiled(plan, events, None, False, 1).spec
+    return compiled_runner(plan, events, None, False, 1).spec
 
 
 def verify(

@@ -8,11 +8,11 @@ from __future__ import annotations
 import sys
 
 from ._arguments import parser as _parser  # (also the tests' route to --help)
-from ._check_cmd import _cmd_check, _cmd_compare
+from ._check_cmd import cmd_check, cmd_compare
 from ._common import EXIT_CRASH, EXIT_FAIL, EXIT_OK, EXIT_UNDECIDED, EXIT_USAGE, UsageError
 from ._common import table as _table  # noqa: F401  (the tests import it from here)
-from ._plan_cmd import _cmd_paper_plans, _cmd_plan, _cmd_systems
-from ._verify_cmd import _cmd_report, _cmd_verify
+from ._plan_cmd import cmd_paper_plans, cmd_plan, cmd_systems
+from ._verify_cmd import cmd_report, cmd_verify
 
 __all__ = [
     "EXIT_CRASH",
@@ -45,13 +45,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return {
-            "plan": _cmd_plan,
-            "verify": _cmd_verify,
-            "report": _cmd_report,
-            "check": _cmd_check,
-            "compare": _cmd_compare,
-            "systems": _cmd_systems,
-            "paper-plans": _cmd_paper_plans,
+            "plan": cmd_plan,
+            "verify": cmd_verify,
+            "report": cmd_report,
+            "check": cmd_check,
+            "compare": cmd_compare,
+            "systems": cmd_systems,
+            "paper-plans": cmd_paper_plans,
         }[args.command](args)
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)

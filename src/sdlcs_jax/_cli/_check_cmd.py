@@ -33,7 +33,7 @@ def _write_check_report(out_dir: str, path: Path, outcomes, args, bound: float) 
         raise UsageError(f"cannot write the report: {exc}") from None
 
 
-def _cmd_check(args) -> int:
+def cmd_check(args) -> int:
     from .._checks import ChecksFileError, family_error_bound, read_checks, run_checks
     from .._report import check_document, write_document
     from .._verify import planned_delta
@@ -109,7 +109,7 @@ def _cmd_check(args) -> int:
     return EXIT_UNDECIDED if undecided else EXIT_OK
 
 
-def _cmd_compare(args) -> int:
+def cmd_compare(args) -> int:
     from .. import systems
     from ..paper import compare
 

@@ -22,7 +22,7 @@ def _task_options(args) -> dict:
     return opts
 
 
-def _cmd_plan(args) -> int:
+def cmd_plan(args) -> int:
     from .. import systems
     from .._errors import PlanningError
     from .._plan_io import save_plan
@@ -154,7 +154,7 @@ def _plan_progress(args) -> dict:
     return {"progress": args._progress_line}
 
 
-def _cmd_systems(args) -> int:
+def cmd_systems(args) -> int:
     from .. import systems
 
     for name in systems.names():
@@ -167,7 +167,7 @@ def _cmd_systems(args) -> int:
     return 0
 
 
-def _cmd_paper_plans(args) -> int:
+def cmd_paper_plans(args) -> int:
     from .. import systems
     from ..paper import write_paper_plans
 

@@ -76,7 +76,7 @@ _VERIFY_HEADER = [
 ]
 
 
-def _cmd_verify(args) -> int:
+def cmd_verify(args) -> int:
     from .._report import VerifyRecord, verify_document, write_document
     from .._verify import FAIL, INCONCLUSIVE, verify
     from ..contact import parse
@@ -217,7 +217,7 @@ def _write_report(out_dir: str, files: list[Path], plans, reports: Iterable) -> 
         raise UsageError(f"cannot write the report: {exc}") from None
 
 
-def _cmd_report(args) -> int:
+def cmd_report(args) -> int:
     from .._report import VERDICT_ORDER
     from .._verify import verify
 

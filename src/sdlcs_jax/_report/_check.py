@@ -18,7 +18,7 @@ import numpy as np
 
 from .._sequential import FAIL, INCONCLUSIVE, PASS
 from . import _figures
-from ._html import SORTER, _img, _page, _td, _verdict, esc, fmt_ci
+from ._html import SORTER, esc, fmt_ci, img_tag, page, td, verdict_span
 from ._write import INDEX, write_folder
 
 if TYPE_CHECKING:
@@ -150,19 +150,19 @@ def _index(outcomes, order, size, checks_file, familywise, bound) -> str:
         r, spec, st = o.result, o.spec, status(o)
         rows.append(
             "<tr>"
-            + _td(str(i), i, True)
-            + _td(f"<code>{esc(spec.plan)}</code>", spec.plan.stem)
-            + _td(f"{r.delta:g}", repr(r.delta), True)
-            + _td(esc(r.events))
-            + _td(f"{o.confidence_used:.4g}", repr(o.confidence_used), True)
-            + _td(f"{r.budget:,}", r.budget, True)
-            + _td(f"{r.samples:,}", r.samples, True)
-            + _td(str(r.looks), r.looks, True)
-            + _td(fmt_ci(r.ci), repr(r.ci[1]), True)
-            + _td(_verdict(r.verdict), (PASS, FAIL, INCONCLUSIVE).index(r.verdict))
-            + _td(_verdict(spec.expect), (PASS, FAIL, INCONCLUSIVE).index(spec.expect))
-            + _td(f'<span class="v {_STATUS_CLASS[st]}">{esc(st)}</span>', STATUS_ORDER.index(st))
-            + _td(esc(spec.note))
+            + td(str(i), i, True)
+            + td(f"<code>{esc(spec.plan)}</code>", spec.plan.stem)
+            + td(f"{r.delta:g}", repr(r.delta), True)
+            + td(esc(r.events))
+            + td(f"{o.confidence_used:.4g}", repr(o.confidence_used), True)
+            + td(f"{r.budget:,}", r.budget, True)
+            + td(f"{r.samples:,}", r.samples, True)
+            + td(str(r.looks), r.looks, True)
+            + td(fmt_ci(r.ci), repr(r.ci[1]), True)
+            + td(verdict_span(r.verdict), (PASS, FAIL, INCONCLUSIVE).index(r.verdict))
+            + td(verdict_span(spec.expect), (PASS, FAIL, INCONCLUSIVE).index(spec.expect))
+            + td(f'<span class="v {_STATUS_CLASS[st]}">{esc(st)}</span>', STATUS_ORDER.index(st))
+            + td(esc(spec.note))
             + "</tr>"
         )
     header = "".join(
@@ -208,13 +208,13 @@ first, then UNDECIDED; click a column to sort.</p>
 </tbody>
 </table></div>
 <h2>Intervals against delta</h2>
-<figure>{_img(FIGURE, "each entry's interval at the stopping time against its delta", size)}
+<figure>{img_tag(FIGURE, "each entry's interval at the stopping time against its delta", size)}
 <figcaption>One row per entry, in the table's order: the interval at the stopping time (log
 axis; an open triangle: the interval reaches 0) and the delta it was tested at (black tick).
 PASS: the interval lies below delta; FAIL: above; INCONCLUSIVE: it contains delta.
 Colour: the verdict against the expectation.</figcaption></figure>
 <p class=note>Written by sdlcs_jax {esc(__version__)} on {esc(written)}.</p>"""
-    return _page("sdlcs check report", body, script=SORTER)
+    return page("sdlcs check report", body, script=SORTER)
 
 
 _STATUS_CLASS = {MISMATCH: FAIL, UNDECIDED: INCONCLUSIVE, AS_EXPECTED: PASS}

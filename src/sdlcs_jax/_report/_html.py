@@ -72,7 +72,7 @@ def fmt_ci(ci: Sequence[float]) -> str:
     return f"[{fmt_p(ci[0])}, {fmt_p(ci[1])}]"
 
 
-def _page(title: str, body: str, *, script: str = "") -> str:
+def page(title: str, body: str, *, script: str = "") -> str:
     tail = f"<script>{script}</script>\n" if script else ""
     return (
         "<!DOCTYPE html>\n"
@@ -84,16 +84,16 @@ def _page(title: str, body: str, *, script: str = "") -> str:
     )
 
 
-def _verdict(v: str) -> str:
+def verdict_span(v: str) -> str:
     return f'<span class="v {esc(v)}">{esc(v)}</span>'
 
 
-def _td(text, sort=None, num=False) -> str:
+def td(text, sort=None, num=False) -> str:
     attrs = (' class="num"' if num else "") + ("" if sort is None else f' data-sort="{esc(sort)}"')
     return f"<td{attrs}>{text}</td>"
 
 
-def _img(src: str, alt: str, size: tuple[int, int]) -> str:
+def img_tag(src: str, alt: str, size: tuple[int, int]) -> str:
     w, h = size
     return f'<img src="{esc(src)}" alt="{esc(alt)}" width="{w}" height="{h}">'
 
@@ -116,18 +116,16 @@ def index_page(
         delta = r.planned_delta
         rows.append(
             "<tr>"
-            + _td(f'<a href="{esc(link)}">{esc(view.name)}</a>', view.name)
-            + _td(esc(plan.system.name))
-            + _td(esc(plan.method))
-            + _td(esc(view.contact_form))
-            + _td(
-                "-" if delta is None else f"{delta:g}", "" if delta is None else repr(delta), True
-            )
-            + _td(fmt_p(r.probability), repr(r.probability), True)
-            + _td(fmt_ci(r.ci), repr(r.ci[1]), True)
-            + _td(_verdict(r.verdict), VERDICT_ORDER.index(r.verdict))
-            + _td(f"{r.lcp_failures:,}", r.lcp_failures, True)
-            + _td(f"{r.replay_max_dev:.2e}", repr(r.replay_max_dev), True)
+            + td(f'<a href="{esc(link)}">{esc(view.name)}</a>', view.name)
+            + td(esc(plan.system.name))
+            + td(esc(plan.method))
+            + td(esc(view.contact_form))
+            + td("-" if delta is None else f"{delta:g}", "" if delta is None else repr(delta), True)
+            + td(fmt_p(r.probability), repr(r.probability), True)
+            + td(fmt_ci(r.ci), repr(r.ci[1]), True)
+            + td(verdict_span(r.verdict), VERDICT_ORDER.index(r.verdict))
+            + td(f"{r.lcp_failures:,}", r.lcp_failures, True)
+            + td(f"{r.replay_max_dev:.2e}", repr(r.replay_max_dev), True)
             + "</tr>"
         )
     header = "".join(
@@ -159,7 +157,7 @@ def index_page(
             else ""
         )
         plot = (
-            f"<figure>{_img(src, 'obtained against planned violation probability', size)}"
+            f"<figure>{img_tag(src, 'obtained against planned violation probability', size)}"
             "<figcaption>Obtained P(violation) against the planned Delta, log axes, with "
             f"{meta['confidence']:.0%} Clopper-Pearson intervals. Below the dashed diagonal "
             "the plan keeps its promise. Plans at the same Delta are set slightly apart by "
@@ -180,7 +178,7 @@ Rows: FAILs first; click a column to sort.</p>
 <h2>Obtained against planned</h2>
 {plot}
 <p class=note>{_footer(meta)}</p>"""
-    return _page("sdlcs report", body, script=SORTER)
+    return page("sdlcs report", body, script=SORTER)
 
 
 def _footer(meta: dict) -> str:
@@ -239,7 +237,7 @@ def plan_page(
     delta = "none (NO_DELTA)" if r.planned_delta is None else f"{r.planned_delta:g}"
     summary = _kv_table(
         [
-            ("verdict", _verdict(r.verdict)),
+            ("verdict", verdict_span(r.verdict)),
             ("P(violation)", f"{fmt_p(r.probability)} ({r.violations:,} of {r.samples:,})"),
             (f"{r.confidence:.0%} Clopper-Pearson", fmt_ci(r.ci)),
             (f"{r.confidence:.0%} Wilson", fmt_ci(r.wilson)),
@@ -259,7 +257,7 @@ def plan_page(
     sections = []
     for name, title, caption, src, size in figures:
         sections.append(
-            f"<h2>{esc(title)}</h2>\n<figure>{_img(src, title, size)}"
+            f"<h2>{esc(title)}</h2>\n<figure>{img_tag(src, title, size)}"
             f"<figcaption>{esc(caption)}</figcaption></figure>"
         )
         if name in _TABLES:
@@ -269,13 +267,13 @@ def plan_page(
 <h1>{esc(view.name)}</h1>
 <p>{esc(system.name)}, {esc(plan.method)}, contact form {esc(view.contact_form)}:
 P(violation) = {fmt_p(r.probability)}, interval {fmt_ci(r.ci)}, planned Delta {delta}
-&rarr; {_verdict(r.verdict)}</p>
+&rarr; {verdict_span(r.verdict)}</p>
 {summary}
 {chr(10).join(sections)}
 <h2>Settings and provenance</h2>
 {_provenance(view, meta)}
 <p class=note>{_footer(meta)}</p>"""
-    return _page(f"{view.name}: sdlcs report", body)
+    return page(f"{view.name}: sdlcs report", body)
 
 
 def _constraints_table(view: PlanView) -> str:

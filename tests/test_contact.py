@@ -182,7 +182,9 @@ def test_zero_parameters_are_exact_bit_for_bit():
     timing = {"wall_s", "compile_s", "rollouts_per_s", "contact_model"}
     a, b = r.to_dict(), base.to_dict()
     assert {k: a[k] for k in a if k not in timing} == {k: b[k] for k in b if k not in timing}
-    assert (a["contact_model"], b["contact_model"]) == ("margin:0", "exact")
+    # the model is named where it is not the exact one (an exact report's JSON is as before)
+    assert a["contact_model"] == "margin:0" and "contact_model" not in b
+    assert (r.contact_model, base.contact_model) == ("margin:0", "exact")
 
 
 def test_margin_lowers_the_cartpole_violations_monotonically():

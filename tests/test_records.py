@@ -4,7 +4,10 @@ tests/golden/ holds both files as the CLI wrote them before their schema moved o
 (`sdlcs_jax._report._records`), for fixed seeds, with the fields that vary from run to run
 (timings, device count, version) masked in both. One deliberate change since: each verify
 record gained `mode_agreement_acting` and `mode_channels_left_out` (issue 19's mode-agreement
-fix), inserted after `mode_agreement_per_channel`; every other byte is as the old CLI wrote it.
+fix), inserted after `mode_agreement_per_channel`; and the noise-free replay's deviations
+moved in their last digits (<= 1e-15 here) when the replay became the verifier's own JAX
+rollout (issue 13) instead of the numpy reference simulator. Every other byte is as the old
+CLI wrote it.
 """
 
 import dataclasses

@@ -15,8 +15,8 @@ naming the field), checked field by field, and never executed or unpickled. The 
 
 Format ``"sdlcs-plan/2"`` is written only for a plan that uses a newer field at a non-default
 value; a plan without them is written as ``"sdlcs-plan/1"``, byte for byte as before. Both are
-read. The /2 fields (each optional in a /2 file, its absence the default; a /2 file has at
-least one):
+read. The /2 fields (each optional in a /2 file, its absence the default; a /2 file without
+any reads as the /1 plan it is):
 
 - ``arrays.K``: feedback gains (N, nu, nx) of the policy
   ``u_k = clip(u[k] + K[k] (x_k - x[k]), u_min, u_max)``; a /1 file is read with K = 0.
@@ -425,8 +425,6 @@ def plan_from_dict(data: Any, source: str = "<plan>") -> Plan:
     task = _read_task(r, top["task"], system)
     plan = _read_plan(r, top["plan"], top["arrays"], system, task, version=top["format"])
     if version == FORMAT_2:
-        if not optional and not plan.has_feedback:
-            r.fail("format", f"{FORMAT_2!r} needs arrays.K, risk_allocation or certificate")
         extra: dict[str, Any] = {}
         if "risk_allocation" in top:
             extra["risk_allocation"] = _read_allocation(r, top["risk_allocation"], task, system.nc)

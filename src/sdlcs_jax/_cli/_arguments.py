@@ -75,21 +75,19 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
-        "--verbose", action="store_true", help="on an internal error, print the traceback"
-    )
-
-    def add(name, help_, description):
-        return sub.add_parser(
+    def add(name, help_, description, verbose="on an internal error, print the traceback"):
+        # --verbose on every command, each its own action (argparse's `parents` would share
+        # one action object between the commands, and a command's own --verbose resolving
+        # the conflict would strip the option string from all of them)
+        cmd = sub.add_parser(
             name,
             help=help_,
             description=textwrap.dedent(description),
             epilog=f"example:\n  {EXAMPLES[name]}",
             formatter_class=fmt,
-            parents=[common],
-            conflict_handler="resolve",  # a command may define its own --verbose
         )
+        cmd.add_argument("--verbose", action="store_true", help=verbose)
+        return cmd
 
     pl = add(
         "plan",
@@ -99,6 +97,7 @@ def parser() -> argparse.ArgumentParser:
         file (JSON, format sdlcs-plan/1). Methods: miqpcc (the paper's chance-constrained
         MIQP, default), nominal (noise-free contact-implicit MIQP), erm (Drnach and Zhao
         2021), ccc (Drnach, Zhang and Zhao 2021).""",
+        verbose="the solvers' own logs (CVXPY, SCIP) on stdout; the traceback of an internal error",
     )
     pl.add_argument("system", help="benchmark name (see `sdlcs systems`)")
     pl.add_argument("--delta", type=delta_arg, required=True, help="joint violation probability")
@@ -155,9 +154,6 @@ def parser() -> argparse.ArgumentParser:
     pl.add_argument("-o", "--output", required=True, help="plan file to write")
     pl.add_argument(
         "--quiet", action="store_true", help="no progress and no summary line (errors only)"
-    )
-    pl.add_argument(
-        "--verbose", action="store_true", help="the solvers' own logs (CVXPY, SCIP) on stdout"
     )
     cg = pl.add_argument_group(
         "certified plans (miqpcc)",

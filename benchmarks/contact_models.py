@@ -41,10 +41,10 @@ def xla_cost(plan, spec: str) -> dict:
     that does not depend on the machine's load."""
     import jax.numpy as jnp
 
-    from sdlcs_jax import _rollout, _verify
+    from sdlcs_jax import _rollout, _runner, _verify
 
     model = sj.contact.parse(spec)
-    entry = _verify.compiled_runner(plan, "all", None, False, 1, model)
+    entry = _runner.compiled_runner(plan, "all", None, False, 1, model)
     dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
     args = (_verify.sample_key(plan, 0), jnp.int32(0), dyn, jnp.int32(1 << 20))
     cost = entry.run.lower(*args).compile().cost_analysis()

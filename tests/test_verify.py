@@ -638,7 +638,7 @@ def test_progress_bar_only_when_asked(capsys):
 
 
 def test_chunks_in_flight_do_not_change_the_counts():
-    from sdlcs_jax._verify import _Runner
+    from sdlcs_jax._runner import Runner as _Runner
 
     plan = terminal_plan(0.3)
     counts = []

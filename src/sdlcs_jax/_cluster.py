@@ -14,7 +14,7 @@ cluster use TLS (`distributed.security.Security`, see docs/cluster.md). The task
 plan as its validated JSON text (never a pickled `Plan`), and each worker validates it again
 (`plan_from_dict`) before it samples.
 
-Compilation. A worker keeps the verifier's compile cache (`_verify._COMPILED`, by plan
+Compilation. A worker keeps the verifier's compile cache (`_runner.COMPILED`, by plan
 structure) for its whole life: it compiles once per plan structure, not once per task.
 """
 
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _rollout, _verify
+from . import _rollout, _runner, _verify
 from ._errors import PlanFileError
 from ._plan import Plan
 from ._plan_io import load_plan, parse_json, plan_from_dict, plan_to_dict
@@ -94,7 +94,7 @@ def count_blocks(
     stop = min(total, end * _rollout.BLOCK)
     if stop <= first * _rollout.BLOCK:
         raise ValueError(f"blocks {first}..{end - 1}: no sample below samples={total}")
-    runner = _verify._Runner(
+    runner = _runner.Runner(
         plan, seed, events, None, chunk_size, (stop,), count_solutions, first_block=first
     )
     while runner.done < stop - first * _rollout.BLOCK:
@@ -145,7 +145,7 @@ def _counts_of(result: dict[str, Any]) -> _rollout.Counts:
     return _rollout.Counts(**values)
 
 
-class _ClusterRunner(_verify._Runner):
+class _ClusterRunner(_runner.Runner):
     """A `_Runner` whose segments (up to each stop) are counted by tasks on a Dask cluster.
 
     The stops are those of the caller (verify: the sample count; check: the look schedule,

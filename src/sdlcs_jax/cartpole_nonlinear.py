@@ -161,7 +161,7 @@ def _block(spec, key, block, dyn, substeps, fixed, dt, physics):
 
 def _spec(plan: Plan, events: str) -> _rollout.RolloutSpec:
     # the verifier's cached spec of this plan's structure: one compilation per structure
-    from ._verify import compiled_runner
+    from ._runner import compiled_runner
 
     return compiled_runner(plan, events, None, False, 1).spec
 

@@ -13,7 +13,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from .._errors import MissingDependencyError
-from .._verify import FAIL, INCONCLUSIVE, NO_DELTA, PASS
+from .._results import NO_DELTA
+from .._sequential import FAIL, INCONCLUSIVE, PASS
 from ._data import PlanView, quantity
 
 INSTALL_HINT = "pip install 'sdlcs_jax[report]'"

@@ -13,7 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .._verify import NO_DELTA, UNPROMISED_METHODS
+from .._options import UNPROMISED_METHODS
+from .._results import NO_DELTA
 from ._data import NO_UNIT, VERDICT_ORDER, PlanView
 
 CSS = """

@@ -252,20 +252,18 @@ def verify_many(
     compile of one task. Each worker compiles once per plan structure. `workers`: run on
     these worker addresses only (default: any).
     """
+    settings: dict[str, Any] = dict(
+        confidence=confidence,
+        events=events,
+        chunk_size=chunk_size,
+        count_solutions=count_solutions,
+        keep=keep,
+        band_levels=band_levels,
+        progress=progress,
+    )
     if client is None:
         return [
-            _verify.verify(
-                p if isinstance(p, Plan) else load_plan(p),
-                samples,
-                seed,
-                confidence=confidence,
-                events=events,
-                chunk_size=chunk_size,
-                count_solutions=count_solutions,
-                keep=keep,
-                band_levels=band_levels,
-                progress=progress,
-            )  # fmt: skip
+            _verify.verify(p if isinstance(p, Plan) else load_plan(p), samples, seed, **settings)
             for p in plans
         ]
     _verify._validate(samples, confidence, events)
@@ -279,19 +277,7 @@ def verify_many(
                            workers=workers)
         )  # fmt: skip
     return [
-        _verify.verify(
-            copy,
-            samples,
-            seed,
-            confidence=confidence,
-            events=events,
-            chunk_size=chunk_size,
-            count_solutions=count_solutions,
-            keep=keep,
-            band_levels=band_levels,
-            progress=progress,
-            _runner=lambda *_, r=r, **__: r,
-        )  # fmt: skip
+        _verify.verify(copy, samples, seed, _runner=lambda *_, r=r, **__: r, **settings)
         for copy, r in zip(local, runners, strict=True)
     ]
 

@@ -331,3 +331,26 @@ def test_cli_plans_a_policy(planned_policy, tmp_path):
     assert plan.settings["feedback"] == "lqr"
     np.testing.assert_allclose(np.asarray(plan.u), np.asarray(planned_policy.u), atol=1e-6)
     np.testing.assert_allclose(np.asarray(plan.K), np.asarray(planned_policy.K), rtol=1e-9)
+
+
+def test_simulate_policy_is_the_verifiers_replay():
+    """The numpy reference rollout of a policy (`simulate_policy`) against the verifier's own
+    noise-free replay (JAX) of the same policy plan, on a contact plan where the policy moves
+    the state: equal deviations from the plan; with K = 0 it is `simulate` of the inputs, bit
+    for bit. Catches: the policy not applied (or applied at x_{k+1}), the clip dropped, the
+    inputs of the open-loop route changed."""
+    stored = sj.load_plan(STORED / "cartpole_softwalls_miqpcc_lcp_d0.02.json")
+    policy = with_gains(stored, lqr_gains(stored.system, stored.task, stored))
+    ref = sj.simulate_policy(policy)
+    report = verify(policy, 1024, seed=0, progress=False)
+    dev = np.max(np.abs(ref.x - np.asarray(policy.x)), axis=0)
+    np.testing.assert_allclose(dev, report.replay_dev, rtol=1e-9, atol=1e-12)
+    # away from the plan's start the policy acts: a start off x-bar gives another rollout
+    # than the open-loop inputs from that start
+    x0 = np.asarray(stored.task.x0) + 0.05
+    moved = sj.simulate_policy(policy, x0=x0)
+    open_loop = sj.simulate(stored.system, x0, stored.u, epsilon=stored.task.epsilon)
+    assert np.max(np.abs(moved.x - open_loop.x)) > 1e-3
+    zero = sj.simulate_policy(policy, x0=x0, K=np.zeros_like(np.asarray(policy.K)))
+    assert zero.x.tobytes() == open_loop.x.tobytes()
+    assert zero.lam.tobytes() == open_loop.lam.tobytes()

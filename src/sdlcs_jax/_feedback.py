@@ -29,9 +29,8 @@ import numpy as np
 from ._covariance import covariance_parts, sigma_cl
 from ._lcs import SDLCS
 from ._plan import Plan
-from ._simulate import Trajectory, contact_modes
+from ._simulate import Trajectory, simulate
 from ._task import Task
-from .lcp import numpy_lemke
 
 __all__ = [
     "ClosedLoop",
@@ -226,22 +225,21 @@ def simulate_policy(plan: Plan, *, params=None, x0=None, w=None, v=None, K=None)
         params: physical parameters (default nominal); x0 (default the task's);
         w, v: additive noise (N, nx), (N, nc) (default zero).
     """
-    system, task = plan.system, plan.task
-    m = system.matrices(params).as_dict()
-    N, nx, nc = task.horizon, system.nx, system.nc
+    task = plan.task
     K = np.asarray(plan.K if K is None else K, dtype=np.float64)
     ubar, xbar = np.asarray(plan.u), np.asarray(plan.x)
     lo, hi = np.asarray(task.u_min), np.asarray(task.u_max)
-    w = np.zeros((N, nx)) if w is None else np.asarray(w, dtype=np.float64)
-    v = np.zeros((N, nc)) if v is None else np.asarray(v, dtype=np.float64)
-    x = np.zeros((N + 1, nx))
-    x[0] = np.asarray(task.x0 if x0 is None else x0, dtype=np.float64)
-    lam, y = np.zeros((N, nc)), np.zeros((N, nc))
-    ok = True
-    for k in range(N):
-        u = np.clip(ubar[k] + K[k] @ (x[k] - xbar[k]), lo, hi)
-        q = m["D"] @ x[k] + m["E"] @ u + m["h"] + v[k]
-        lam[k], y[k], status, _ = numpy_lemke(m["F"], q)
-        ok &= status == "success"  # numpy_lemke's status of a solved LCP
-        x[k + 1] = m["A"] @ x[k] + m["B"] @ u + m["C"] @ lam[k] + m["g"] + w[k]
-    return Trajectory(x, lam, y, contact_modes(y, task.epsilon), bool(ok))
+
+    def policy(k: int, xk: np.ndarray) -> np.ndarray:
+        return np.clip(ubar[k] + K[k] @ (xk - xbar[k]), lo, hi)
+
+    return simulate(
+        plan.system,
+        task.x0 if x0 is None else x0,
+        ubar,
+        params=params,
+        w=w,
+        v=v,
+        epsilon=task.epsilon,
+        policy=policy,
+    )

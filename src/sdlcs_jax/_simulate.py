@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
 import numpy as np
@@ -33,6 +33,7 @@ def simulate(
     v=None,
     epsilon: float = 0.0,
     contact_model=None,
+    policy: Callable[[int, np.ndarray], np.ndarray] | None = None,
 ) -> Trajectory:
     """Roll the system forward from `x0` under inputs `u` (N x nu), one exact LCP per step.
 
@@ -44,6 +45,8 @@ def simulate(
         epsilon: the contact-mode threshold of `contact_modes`.
         contact_model: how contact is resolved (`sdlcs_jax.contact`; default exact); `y` is
             the physical gap.
+        policy: `(k, x_k) -> u_k` in place of `u[k]` (a feedback policy: `simulate_policy`);
+            `u` then only gives the horizon.
     """
     from .contact import parse
 
@@ -65,9 +68,10 @@ def simulate(
     y = np.zeros((N, system.nc))
     ok = True
     for k in range(N):
-        q = m["D"] @ x[k] + m["E"] @ u[k] + m["h"] + v[k]
+        uk = u[k] if policy is None else policy(k, x[k])
+        q = m["D"] @ x[k] + m["E"] @ uk + m["h"] + v[k]
         lam[k], yk, status, _ = numpy_lemke(F, np.asarray(model.shift(q)))
         y[k] = model.gap(yk, lam[k])
         ok &= status == "success"  # numpy_lemke's status of a solved LCP
-        x[k + 1] = m["A"] @ x[k] + m["B"] @ u[k] + m["C"] @ lam[k] + m["g"] + w[k]
+        x[k + 1] = m["A"] @ x[k] + m["B"] @ uk + m["C"] @ lam[k] + m["g"] + w[k]
     return Trajectory(x, lam, y, contact_modes(y, epsilon), bool(ok))

@@ -99,7 +99,7 @@ def profile(plan, blocks: int = 200) -> dict:
     spec = _rollout.make_spec(plan.system, plan.task, "all")
     dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
     key = jax.random.key(0)
-    ids = jnp.arange(blocks, dtype=jnp.int32)
+    ids = jnp.arange(blocks, dtype=jnp.int64)  # int64 block ids and totals, as the verifier
     lanes = _rollout.BLOCK
 
     def rng_only(ids):
@@ -110,7 +110,7 @@ def profile(plan, blocks: int = 200) -> dict:
 
     def full(ids):
         def one(b):
-            out = _rollout._block(spec, key, b, dyn, jnp.int32(2**31 - 1), record=False)
+            out = _rollout._block(spec, key, b, dyn, jnp.int64(2**63 - 1), record=False)
             return out.violations
 
         return jnp.sum(lax.map(one, ids))

@@ -82,6 +82,7 @@ def count_blocks(
     events: str = "all",
     count_solutions: bool = False,
     chunk_size: int | None = None,
+    rng: str = "threefry",
 ) -> tuple[_rollout.Counts, float, float]:
     """The counts of blocks `first_block` .. `end_block - 1` of `verify(plan, samples, seed)`
     (samples at or past `samples` not counted), int64; and the compile and sampling seconds.
@@ -95,8 +96,9 @@ def count_blocks(
     if stop <= first * _rollout.BLOCK:
         raise ValueError(f"blocks {first}..{end - 1}: no sample below samples={total}")
     runner = _runner.Runner(
-        plan, seed, events, None, chunk_size, (stop,), count_solutions, first_block=first
-    )
+        plan, seed, events, None, chunk_size, (stop,), count_solutions, first_block=first,
+        rng=rng,
+    )  # fmt: skip
     while runner.done < stop - first * _rollout.BLOCK:
         runner.run_chunk()
     TASKS_RUN["ranges"] += 1
@@ -116,6 +118,7 @@ def _count_task(
     events: str,
     count_solutions: bool,
     chunk_size: int | None,
+    rng: str = "threefry",
 ) -> dict[str, Any]:
     """One task, run on a worker: re-validate the plan's JSON, count its blocks; plain data back."""
     if not isinstance(text, str):
@@ -129,6 +132,7 @@ def _count_task(
         events=events,
         count_solutions=bool(count_solutions),
         chunk_size=chunk_size,
+        rng=rng,
     )
     return {
         "counts": {f: np.asarray(v, dtype=np.int64).tolist() for f, v in counts._asdict().items()},
@@ -154,8 +158,9 @@ class _ClusterRunner(_runner.Runner):
     """
 
     def __init__(self, plan, seed, events, chunk_size, stops, count, *, client, text, task_samples,
-                 lookahead, workers=None):  # fmt: skip
-        super().__init__(plan, seed, events, None, chunk_size, stops, count, lookahead)
+                 lookahead, workers=None, rng="threefry"):  # fmt: skip
+        super().__init__(plan, seed, events, None, chunk_size, stops, count, lookahead, rng=rng)
+        self.rng = rng
         self.client, self.text, self.seed, self.events = client, text, int(seed), events
         self.workers = None if workers is None else list(workers)
         self.count, self.chunk_size = bool(count), chunk_size
@@ -180,6 +185,7 @@ class _ClusterRunner(_runner.Runner):
                 self.events,
                 self.count,
                 self.chunk_size,
+                self.rng,
                 pure=False,
                 workers=self.workers,
             )
@@ -196,8 +202,11 @@ class _ClusterRunner(_runner.Runner):
         self._fill()  # the next segment starts before this one is added up
         if self._t_start is None:
             raise AssertionError("_ClusterRunner.run_chunk: counts without a dispatched task")
-        self.sampling_s = time.perf_counter() - self._t_start
         self.compile_s = max([self.compile_s, *(r["compile_s"] for r in results)])
+        # The workers compile inside their first task of a structure, concurrently: the wall
+        # time since submission less the longest compile is the sampling time (the rate
+        # excludes compilation, as in one process).
+        self.sampling_s = max(time.perf_counter() - self._t_start - self.compile_s, 1e-9)
         for r in results:
             c = _counts_of(r)
             self.counts = c if self.counts is None else self.counts.plus(c)
@@ -239,6 +248,7 @@ def verify_many(
     keep: int = 0,
     band_levels: tuple[float, ...] = (0.99, 0.999),
     progress: bool | None = None,
+    rng: str = "threefry",
 ) -> list[_verify.Report]:
     """`verify` every plan; with a Dask `client`, their samples as tasks over its workers.
 
@@ -248,9 +258,10 @@ def verify_many(
     plan. The counts are bit-identical to `verify(load_plan(f), samples, seed)` of the plan's
     file whatever the workers or the split (the plan travels as its file's JSON; a plan that
     is not yet a file is verified as its file would read). `rollouts_per_s` is then samples
-    over the wall time from submission to the plan's last result; `compile_s` the longest
-    compile of one task. Each worker compiles once per plan structure. `workers`: run on
-    these worker addresses only (default: any).
+    over the wall time from submission to the plan's last result less `compile_s`, the
+    longest compile of one of its tasks (workers compile concurrently, inside their first task
+    of a structure): the rate excludes compilation, as `verify`'s does. Each worker compiles
+    once per plan structure. `workers`: run on these worker addresses only (default: any).
     """
     settings: dict[str, Any] = dict(
         confidence=confidence,
@@ -260,6 +271,7 @@ def verify_many(
         keep=keep,
         band_levels=band_levels,
         progress=progress,
+        rng=rng,
     )
     if client is None:
         return [
@@ -274,7 +286,7 @@ def verify_many(
         runners.append(
             _ClusterRunner(copy, seed, events, chunk_size, (int(samples),), count_solutions,
                            client=client, text=text, task_samples=task_samples, lookahead=0,
-                           workers=workers)
+                           workers=workers, rng=rng)
         )  # fmt: skip
     return [
         _verify.verify(copy, samples, seed, _runner=lambda *_, r=r, **__: r, **settings)

@@ -9,6 +9,19 @@ cost about 6.4 ns per normal and the transform about 3.8 ns (97 M normals/s in a
 and not kept: one shared Horner evaluation for the central and first tail branch with the
 far tail under `lax.cond` (bit-identical, but 97 M/s as well: XLA already overlaps the
 branches), and Philox4x32-10 written in jnp (slower than threefry: 77 vs 101 M words/s).
+
+SplitMix64 (`rng="splitmix64"`, an option; threefry stays the default). The bits of output
+$i$ are Stafford's "Mix13" finaliser of $s + (i + 1)\,\gamma \bmod 2^{64}$ with the golden
+gamma $\gamma$ = 0x9E3779B97F4A7C15: exactly the sequential SplitMix64 generator of Steele,
+Lea & Flood (OOPSLA 2014; Java's `SplittableRandom`) seeded with $s$, which passes TestU01's
+BigCrush (ibid.). Written in jnp it costs two 64-bit multiplies (vectorised with AVX-512DQ),
+three shifts and three xors per 64 bits, against threefry's twenty rounds. Its normals are
+inverted by `ndtri_fast`: the same AS 241 with one division instead of three, and the tail's
+logarithm by `vector_log` (fdlibm's algorithm in vector arithmetic, within 1 ulp) instead of
+XLA's float64 `log`, which on the CPU is a scalar libm call per element. Neither change is
+bit-identical to `ndtri` once compiled (XLA fuses the two forms differently: 1-ulp differences
+in about 5 % of values), so the default keeps `ndtri` and every stored number. See
+docs/generators.md for how the verifier assigns the counter ranges, and the measurements.
 """
 
 from __future__ import annotations
@@ -56,6 +69,55 @@ def ndtri(p):
     return jnp.where(jnp.abs(q) <= 0.425, central, jnp.where(q < 0, -tail, tail))
 
 
+def ndtri_fast(p):
+    r"""$\Phi^{-1}(p)$ by AS 241 as `ndtri`, with one division instead of three (each branch's
+    numerator and denominator selected per lane first) and the tail's logarithm by
+    `vector_log`. Accurate as `ndtri` (to about 1e-16 relative, tests/test_rng.py), not
+    bit-identical to it: the SplitMix64 option's inversion."""
+    q = p - 0.5
+    r = 0.180625 - q * q
+    s = jnp.sqrt(-vector_log(jnp.minimum(p, 1.0 - p)))
+    near = s <= 5.0
+    t = jnp.where(near, s - 1.6, s - 5.0)
+    tail_num = jnp.where(near, _poly(_C, t), _poly(_E, t))
+    tail_den = jnp.where(near, _poly(_D, t), _poly(_F, t))
+    central = jnp.abs(q) <= 0.425
+    num = jnp.where(central, q * _poly(_A, r), jnp.where(q < 0, -tail_num, tail_num))
+    den = jnp.where(central, _poly(_B, r), tail_den)
+    return num / den
+
+
+# fdlibm's e_log.c (Sun Microsystems, 1993): ln 2 split in two, and the minimax polynomial of
+# (log(1+f) - 2s - s^3 ...) in s = f / (2 + f), error below 1 ulp.
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+_LG = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01,
+       2.222219843214978396e-01, 1.818357216161805012e-01, 1.531383769920937332e-01,
+       1.479819860511658591e-01)  # fmt: skip
+
+
+def vector_log(x):
+    """log(x) for positive normal float64 `x` (no zeros, subnormals, infinities or NaNs), by
+    fdlibm's algorithm in vector arithmetic: x = 2^k m with m in [sqrt(1/2), sqrt(2)),
+    log(m) from s = (m-1)/(m+1). Within 1 ulp of libm (tests/test_normal.py)."""
+    bits = jax.lax.bitcast_convert_type(x, jnp.uint64)
+    k = (bits >> 52).astype(jnp.int64) - 1023
+    m = jax.lax.bitcast_convert_type(
+        (bits & jnp.uint64(0x000FFFFFFFFFFFFF)) | jnp.uint64(0x3FF0000000000000), jnp.float64
+    )  # in [1, 2)
+    big = m > 1.4142135623730951
+    m = jnp.where(big, 0.5 * m, m)
+    k = jnp.where(big, k + 1, k)
+    f = m - 1.0  # exact (Sterbenz)
+    s = f / (2.0 + f)
+    dk = k.astype(jnp.float64)
+    z = s * s
+    w = z * z
+    t1 = w * (_LG[1] + w * (_LG[3] + w * _LG[5]))
+    t2 = z * (_LG[0] + w * (_LG[2] + w * (_LG[4] + w * _LG[6])))
+    hfsq = 0.5 * f * f
+    return dk * _LN2_HI - ((hfsq - (s * (hfsq + (t2 + t1)) + dk * _LN2_LO)) - f)
+
+
 def uniform_open(bits):
     """Uniform (0, 1) doubles from uint64 bits: 52 mantissa bits, offset by half a step."""
     one = jax.lax.bitcast_convert_type(
@@ -67,3 +129,38 @@ def uniform_open(bits):
 def normal(key, shape) -> jax.Array:
     """Standard normal float64 draws of `shape` from `key` (inversion of 52-bit uniforms)."""
     return ndtri(uniform_open(jax.random.bits(key, shape, jnp.uint64)))
+
+
+#: SplitMix64's increment (the golden gamma) and the multipliers of its finaliser (Mix13).
+SPLITMIX64_GAMMA = 0x9E3779B97F4A7C15
+_MIX1, _MIX2 = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
+
+
+def splitmix64_mix(z):
+    """SplitMix64's output function (Stafford's Mix13) of uint64 `z`, elementwise."""
+    z = (z ^ (z >> 30)) * jnp.uint64(_MIX1)
+    z = (z ^ (z >> 27)) * jnp.uint64(_MIX2)
+    return z ^ (z >> 31)
+
+
+def splitmix64_bits(seed, first, shape) -> jax.Array:
+    """Outputs `first` .. `first + prod(shape) - 1` (row-major) of SplitMix64 seeded with the
+    uint64 `seed`: output i is `mix(seed + (i + 1) * gamma)` mod 2^64, with no state carried
+    from one output to the next (any range is computed directly)."""
+    size = 1
+    for d in shape:
+        size *= d
+    i = jnp.asarray(first, dtype=jnp.uint64) + jnp.arange(size, dtype=jnp.uint64).reshape(shape)
+    gamma = jnp.uint64(SPLITMIX64_GAMMA)
+    return splitmix64_mix(jnp.asarray(seed, dtype=jnp.uint64) + (i + jnp.uint64(1)) * gamma)
+
+
+def splitmix64_seed(key) -> jax.Array:
+    """The uint64 SplitMix64 seed of a JAX key: its first 64 threefry bits."""
+    return jax.random.bits(key, (), jnp.uint64)
+
+
+def splitmix64_normal(seed, first, shape) -> jax.Array:
+    """Standard normal float64 draws of `shape` from SplitMix64 outputs `first` ..
+    (the same 52-bit open uniforms as `normal`, inverted by `ndtri_fast`)."""
+    return ndtri_fast(uniform_open(splitmix64_bits(seed, first, shape)))

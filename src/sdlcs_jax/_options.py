@@ -64,6 +64,12 @@ StateConstraints = Literal["terminal", "all"]
 STATE_CONSTRAINT_MODES: tuple[StateConstraints, ...] = get_args(StateConstraints)
 
 
+#: The verifier's random-number generator: "threefry" (JAX's threefry2x32 keys, the default:
+#: every stored number) or "splitmix64" (SplitMix64 counters, faster; docs/generators.md).
+Rng = Literal["threefry", "splitmix64"]
+RNGS: tuple[Rng, ...] = get_args(Rng)
+
+
 def check_choice(field: str, value: object, choices: Sequence[object]) -> None:
     """Raise `ValueError("<field>: expected one of <choices>, got <value>")` unless `value` is
     one of `choices`."""

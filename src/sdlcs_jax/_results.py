@@ -72,6 +72,7 @@ class Report:
     # as mode_agreement, jointly over the channels whose force acts on the state only
     mode_agreement_acting: float | None = None
     mode_channels_left_out: tuple[str, ...] = ()  # the slacks left out of it
+    rng: str = "threefry"  # the random-number generator (`_options.RNGS`)
 
     @property
     def verdict(self) -> str:
@@ -122,6 +123,8 @@ class Report:
             **({} if self.saturation is None else {"saturation": self.saturation.tolist()}),
             # a non-exact contact model only: an exact-model summary is as it always was
             **({} if self.contact_model == "exact" else {"contact_model": self.contact_model}),
+            # a non-default generator only: a threefry summary is as it always was
+            **({} if self.rng == "threefry" else {"rng": self.rng}),
         }
 
 

@@ -34,8 +34,8 @@ from jax.sharding import PartitionSpec as P
 
 from . import lcp
 from ._lcs import LCS, LCS_FIELDS, SDLCS, contact_modes, psd_factor
-from ._normal import normal
-from ._options import EVENTS, check_choice
+from ._normal import normal, splitmix64_normal, splitmix64_seed
+from ._options import EVENTS, RNGS, check_choice
 from ._task import Task
 from ._types import Array
 from .contact import AbstractContactModel, Exact
@@ -69,6 +69,7 @@ class RolloutSpec:
     solver: lcp.AbstractLCPSolver
     acting: np.ndarray  # (nc,) bool: channels whose force enters the dynamics (C's column)
     contact: AbstractContactModel = dataclasses.field(default_factory=Exact)  # `sdlcs_jax.contact`
+    rng: str = "threefry"  # the random-number generator (`_options.RNGS`, `_draw`)
 
     @property
     def normals_per_sample(self) -> int:
@@ -132,6 +133,7 @@ def make_spec(
     *,
     count: bool = True,
     contact: AbstractContactModel | None = None,
+    rng: str = "threefry",
 ) -> RolloutSpec:
     """The static description of the rollouts (see the module docstring).
 
@@ -140,6 +142,7 @@ def make_spec(
     one compilation.
     """
     check_choice("events", events, EVENTS)
+    check_choice("rng", rng, RNGS)
     varying, _ = _varying_entries(system)
     const = system.nominal.as_dict()
     G, _, _, active = task.constraint_arrays()
@@ -172,6 +175,7 @@ def make_spec(
         solver=solver,
         contact=contact,
         acting=acting_channels(const["C"], varying["C"]),
+        rng=rng,
     )
 
 
@@ -255,9 +259,18 @@ def block_key(key, block):
 
 
 def _draw(spec: RolloutSpec, key, block):
-    """All normals of a block, split into parameters, x0, w and v (sample axis last)."""
+    """All normals of a block, split into parameters, x0, w and v (sample axis last).
+
+    threefry: from `block_key(key, block)`. splitmix64: SplitMix64 outputs
+    `block * R * BLOCK` .. `(block + 1) * R * BLOCK - 1` (R normals per sample) of the seed
+    `splitmix64_seed(key)`: the blocks tile one SplitMix64 sequence without overlap (distinct
+    counters below 2^64: `Runner` refuses sample counts past that; docs/generators.md)."""
     R, lanes = spec.normals_per_sample, BLOCK
-    n = normal(block_key(key, block), (R, lanes))
+    if spec.rng == "splitmix64":
+        first = jnp.asarray(block, dtype=jnp.int64).astype(jnp.uint64) * jnp.uint64(R * lanes)
+        n = splitmix64_normal(splitmix64_seed(key), first, (R, lanes))
+    else:
+        n = normal(block_key(key, block), (R, lanes))
     nu_, r0 = len(spec.unc_names), spec.L0.shape[1]
     rw, rv, N = spec.Lw.shape[1], spec.Lv.shape[1], spec.horizon
     theta = n[:nu_]

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import _rollout
 from ._lcs import model_digest
+from ._options import RNGS, check_choice
 from ._plan import Plan
 from .contact import AbstractContactModel
 
@@ -83,7 +84,9 @@ def sample_key(plan: Plan, seed: int):
     return jax.random.fold_in(jax.random.key(int(seed)), int(digest[:8], 16))
 
 
-def structure_key(plan: Plan, events: str, solver, count: bool, contact=None) -> tuple:
+def structure_key(
+    plan: Plan, events: str, solver, count: bool, contact=None, rng: str = "threefry"
+) -> tuple:
     s, t = plan.system, plan.task
     G, _, _, active = t.constraint_arrays()
     return (
@@ -98,6 +101,7 @@ def structure_key(plan: Plan, events: str, solver, count: bool, contact=None) ->
         count,
         plan.has_feedback,  # the policy's rollout is another compilation
         repr(contact),
+        rng,
     )
 
 
@@ -108,12 +112,13 @@ def compiled_runner(
     count: bool,
     blocks_per_device: int,
     contact: AbstractContactModel | None = None,
+    rng: str = "threefry",
 ) -> CompiledRunner:
     """Spec, replay and chunk runner for this plan's structure (cached across plans)."""
-    key = structure_key(plan, events, solver, count, contact) + (blocks_per_device,)
+    key = structure_key(plan, events, solver, count, contact, rng) + (blocks_per_device,)
     if key not in COMPILED:
         spec = _rollout.make_spec(
-            plan.system, plan.task, events, solver, count=count, contact=contact
+            plan.system, plan.task, events, solver, count=count, contact=contact, rng=rng
         )
         run, blocks = _rollout.chunk_counter(spec, blocks_per_device)
         COMPILED[key] = CompiledRunner(spec, run, blocks, _rollout.replayer(spec))
@@ -152,10 +157,13 @@ class Runner:
         lookahead=1,
         contact=None,
         first_block=0,
+        rng="threefry",
     ):
+        check_choice("rng", rng, RNGS)
         bpd = blocks_per_device(chunk_size)
-        self.entry = compiled_runner(plan, events, solver, count, bpd, contact)
+        self.entry = compiled_runner(plan, events, solver, count, bpd, contact, rng)
         self.spec = self.entry.spec
+        check_counter_range(self.spec, max(int(n) for n in stops))
         self.dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z, *policy(plan))
         self.key = sample_key(plan, seed)
         self.stops = tuple(int(n) for n in stops)
@@ -200,6 +208,20 @@ class Runner:
     @property
     def done(self) -> int:
         return int(self.counts.valid) if self.counts is not None else 0
+
+
+def check_counter_range(spec: _rollout.RolloutSpec, samples: int) -> None:
+    """SplitMix64's counters of `samples` samples must stay below 2^64 (no block's range
+    wraps onto another's); threefry keys every block apart (no limit)."""
+    if spec.rng != "splitmix64":
+        return
+    blocks = -(-samples // _rollout.BLOCK)
+    if blocks * _rollout.BLOCK * spec.normals_per_sample > 2**64:
+        limit = 2**64 // (_rollout.BLOCK * spec.normals_per_sample) * _rollout.BLOCK
+        raise ValueError(
+            f"samples: rng='splitmix64' counts at most {limit} samples of this plan "
+            f"({spec.normals_per_sample} normals each, 2^64 counters), got {samples}"
+        )
 
 
 def policy(plan: Plan) -> tuple:

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from . import _rollout
-from ._options import EVENTS, check_choice
+from ._options import EVENTS, RNGS, Rng, check_choice
 from ._plan import Plan
 from ._probability import clopper_pearson, wilson
 from ._progress import Progress as _Progress
@@ -64,6 +64,7 @@ def verify(
     band_levels: tuple[float, ...] = (0.99, 0.999),
     progress: bool | None = None,
     contact_model: str | AbstractContactModel | None = None,
+    rng: Rng = "threefry",
     _runner=None,
 ) -> Report:
     r"""Estimate the probability that `plan` violates its task when the real system runs it.
@@ -89,6 +90,10 @@ def verify(
             surface) or "regularised:CFM" (F + CFM I), or a model object (`Exact`,
             `Margin`, `Regularised`). The samples are the same under every model (common
             random numbers); the noise-free replay uses the model too.
+        rng: the random-number generator: "threefry" (default: JAX's threefry keys, one per
+            block; every stored number) or "splitmix64" (SplitMix64 counters, faster on the
+            CPU, other numbers of the same distribution; docs/generators.md). Either way the
+            numbers depend only on the seed and the sample, never on chunking or devices.
         _runner: internal (`sdlcs_jax._cluster`): a `Runner` subclass whose chunks are
             counted elsewhere, e.g. on a Dask cluster.
 
@@ -96,12 +101,14 @@ def verify(
         A `Report` (its `contact_model` names the model).
     """
     _validate(samples, confidence, events)
+    check_choice("rng", rng, RNGS)
     contact = parse_contact_model(contact_model)
     contact.validate(plan.system.nc, "verify: contact_model")
     t0 = time.perf_counter()
     runner = (_runner or Runner)(
-        plan, seed, events, solver, chunk_size, (samples,), count_solutions, contact=contact
-    )
+        plan, seed, events, solver, chunk_size, (samples,), count_solutions, contact=contact,
+        rng=rng,
+    )  # fmt: skip
     spec = runner.spec
     bar = _Progress(samples, f"verify {plan.system.name}", progress)
     while runner.done < samples:
@@ -175,6 +182,7 @@ def verify(
         mode_channels_left_out=tuple(
             name for name, a in zip(plan.system.contact_names, spec.acting, strict=True) if not a
         ),
+        rng=rng,
     )
 
 
@@ -209,9 +217,10 @@ def trajectories(
     *,
     solver=None,
     contact_model: str | AbstractContactModel | None = None,
+    rng: Rng = "threefry",
 ) -> dict:
     """The first `samples` Monte Carlo trajectories of `verify(plan, seed=seed)` (under
-    `contact_model`, as for `verify`; `y` is the physical gap).
+    `contact_model` and from the generator `rng`, as for `verify`; `y` is the physical gap).
 
     Returns:
         dict with `x` (S, N+1, nx), `lam` (S, N, nc), `y` (S, N, nc), `violated` (S,) for
@@ -220,7 +229,7 @@ def trajectories(
     _validate(samples, 0.5, "all")
     contact = parse_contact_model(contact_model)
     contact.validate(plan.system.nc, "trajectories: contact_model")
-    runner = Runner(plan, seed, "all", solver, None, (samples,), contact=contact)
+    runner = Runner(plan, seed, "all", solver, None, (samples,), contact=contact, rng=rng)
     parts: dict[str, list] = {"x": [], "lam": [], "y": [], "violated": []}
     block = 0
     while sum(p.shape[0] for p in parts["x"]) < samples:

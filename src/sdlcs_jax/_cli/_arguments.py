@@ -11,6 +11,7 @@ from .._options import (
     FAMILYWISE,
     FEEDBACK_MODES,
     METHODS,
+    RNGS,
     SIGMA_X_MODES,
     SIGMA_Y_MODES,
 )
@@ -230,6 +231,14 @@ def parser() -> argparse.ArgumentParser:
         default=None,
         metavar="MODEL",
         help=CONTACT_MODEL_HELP,
+    )
+    ve.add_argument(
+        "--rng",
+        choices=RNGS,
+        default="threefry",
+        help="random-number generator: threefry (default; every stored number) or splitmix64 "
+        "(SplitMix64 counters: faster on the CPU, other samples of the same distribution; "
+        "docs/generators.md)",
     )
     ve.add_argument("--quiet", action="store_true", help="no progress bars")
     where = ve.add_mutually_exclusive_group()

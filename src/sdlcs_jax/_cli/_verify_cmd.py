@@ -102,6 +102,7 @@ def cmd_verify(args) -> int:
         count_solutions=args.count_solutions,
         progress=progress_arg(args),
         **keep,
+        **({} if args.rng == "threefry" else {"rng": args.rng}),
     )
     verified: Iterable
     if args.scheduler or args.local_cluster:
@@ -125,6 +126,8 @@ def cmd_verify(args) -> int:
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
     )
+    if args.rng != "threefry":
+        print(f"Random numbers: {args.rng} (docs/generators.md), not the default threefry.")
     if not model.is_exact:
         print(
             f"Contact model {model.name}: not the exact LCP the plans are judged on (a "

@@ -1,16 +1,17 @@
-"""Cheaper random numbers? JAX's key implementations (threefry, the default; "rbg";
-"unsafe_rbg"), normals from 32 bits instead of 64, the inversion with one division instead
-of three, and SplitMix64 counters (`rng="splitmix64"`), A/B in one process on the cartpole and
-the dual manipulators, with the verifier's own chunk runner on every device.
+"""Cheaper random numbers? The default (threefry bits, AS 241 by `ndtri`) against the option
+`rng="splitmix64"` (SplitMix64 counters, `ndtri_fast`), its two halves apart (threefry with
+`ndtri_fast`, SplitMix64 with `ndtri`), JAX's other key implementations ("rbg",
+"unsafe_rbg") and normals from 32 bits, A/B in one process on the cartpole and the dual
+manipulators, with the verifier's own chunk runner on every device.
 
 Each variant runs the same chunk runner (`_rollout.chunk_counter`, the default 32 blocks per
 device) over the same blocks; only the key, the generator or the inversion differs. The
-baseline "today" is the generator as it was before this benchmark's changes: threefry bits and
-AS 241 with a division in each branch (`ndtri_three_divisions`, kept here). The variants are
-alternated over `--rounds` rounds and the median throughput of each is reported, so that the
-machine's load (shared, noisy) hits them alike; the speed-ups are ratios to "today" measured
-in the same rounds, and the load average is recorded at each round. Also checked per variant:
-the counts of a run do not depend on the chunk size (blocks per call 1 vs 32).
+variants are alternated over `--rounds` rounds and the median of each is reported, so that
+the machine's load (shared, noisy) hits them alike; the speed-ups are ratios to the default
+("threefry") measured in the same rounds. Recorded per measurement: wall-clock rollouts/s and
+rollouts per CPU second of the process (steadier on a loaded machine), and the load average
+at each round. Also checked per variant: the counts of a run do not depend on the chunk size
+(blocks per call 1 vs 32).
 
 Writes benchmarks/results/rng_ab.json. Usage:
 
@@ -39,34 +40,24 @@ from sdlcs_jax._verify import sample_key
 
 ROOT = Path(__file__).resolve().parents[1]
 IMPLS = ("rbg", "unsafe_rbg")
-BASELINE = "today_threefry_three_divisions"
-
-
-def ndtri_three_divisions(p):
-    """AS 241 as it was before the one-division form: a quotient in each branch."""
-    A, B, C, D, E, F = (_normal._A, _normal._B, _normal._C, _normal._D, _normal._E, _normal._F)
-    q = p - 0.5
-    r = 0.180625 - q * q
-    central = q * _normal._poly(A, r) / _normal._poly(B, r)
-    s = jnp.sqrt(-jnp.log(jnp.minimum(p, 1.0 - p)))
-    tail = jnp.where(
-        s <= 5.0,
-        _normal._poly(C, s - 1.6) / _normal._poly(D, s - 1.6),
-        _normal._poly(E, s - 5.0) / _normal._poly(F, s - 5.0),
-    )
-    return jnp.where(jnp.abs(q) <= 0.425, central, jnp.where(q < 0, -tail, tail))
-
-
-def normal_today(key, shape):
-    """Today's normals: threefry bits, three-division AS 241."""
-    return ndtri_three_divisions(_normal.uniform_open(jax.random.bits(key, shape, jnp.uint64)))
+BASELINE = "threefry"
 
 
 def normal_32(key, shape):
     """Normals from 32 random bits each (u = (m + 1/2) 2^-32): half the bits, but the tails end
     at |z| = 6.2 (P(|Z| > 6.2) = 5.6e-10 lost): NOT exact float64 tails, measured only."""
     bits = jax.random.bits(key, shape, jnp.uint32).astype(jnp.float64)
-    return ndtri_three_divisions((bits + 0.5) * 2.0**-32)
+    return _normal.ndtri((bits + 0.5) * 2.0**-32)
+
+
+def threefry_fast(key, shape):
+    """Threefry bits inverted by `ndtri_fast` (the option's inversion alone)."""
+    return _normal.ndtri_fast(_normal.uniform_open(jax.random.bits(key, shape, jnp.uint64)))
+
+
+def splitmix64_ndtri(seed, first, shape):
+    """SplitMix64 bits inverted by the default `ndtri` (the option's generator alone)."""
+    return _normal.ndtri(_normal.uniform_open(_normal.splitmix64_bits(seed, first, shape)))
 
 
 def _key(plan, impl: str):
@@ -82,24 +73,28 @@ def _runner(spec, blocks_per_device: int):
     return _rollout.chunk_counter(spec, blocks_per_device)  # a fresh jit: traced at lowering
 
 
-def _compiled(run, key, dyn, n_total, normal_fn=None):
+def _compiled(run, key, dyn, n_total, patch=None):
+    """Lower and compile `run` with `_rollout`'s generator functions replaced by `patch`."""
     args = (key, jnp.int64(0), dyn, jnp.int64(n_total))
-    saved = _rollout.normal
-    if normal_fn is not None:
-        _rollout.normal = normal_fn
+    saved = {name: getattr(_rollout, name) for name in (patch or {})}
+    for name, fn in (patch or {}).items():
+        setattr(_rollout, name, fn)
     try:
         return run.lower(*args).compile()
     finally:
-        _rollout.normal = saved
+        for name, fn in saved.items():
+            setattr(_rollout, name, fn)
 
 
-def _throughput(exe, key, dyn, blocks: int, calls: int) -> tuple[float, int]:
-    """Rollouts/s over `calls` chunks of `blocks` blocks (one in flight ahead), violations."""
+def _throughput(exe, key, dyn, blocks: int, calls: int) -> tuple[float, float, int]:
+    """Rollouts per wall second and per CPU second of this process over `calls` chunks of
+    `blocks` blocks (all dispatched at once), violations."""
     n_total = jnp.int64(2**62)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     outs = [exe(key, jnp.int64(i * blocks), dyn, n_total) for i in range(calls)]
     viol = sum(int(o.violations) for o in outs)
-    return calls * blocks * _rollout.BLOCK / (time.perf_counter() - t), viol
+    n = calls * blocks * _rollout.BLOCK
+    return n / (time.perf_counter() - t), n / (time.process_time() - c), viol
 
 
 def _counts(exe, key, dyn, blocks: int, samples: int) -> tuple[int, ...]:
@@ -118,35 +113,38 @@ def bench(name: str, rounds: int, calls: int) -> dict:
     spec = _rollout.make_spec(plan.system, plan.task, "all", count=False)
     splitmix = dataclasses.replace(spec, rng="splitmix64")
     dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
-    # name -> (spec, key implementation, normal generator patched in; None: the module's own)
+    # name -> (spec, key implementation, `_rollout` functions replaced)
     variants = {
-        BASELINE: (spec, "threefry2x32", normal_today),
-        "threefry_one_division": (spec, "threefry2x32", None),
+        BASELINE: (spec, "threefry2x32", None),
         "splitmix64": (splitmix, "threefry2x32", None),
-        **{f"{impl}_three_divisions": (spec, impl, normal_today) for impl in IMPLS},
-        "threefry_normals_from_32_bits": (spec, "threefry2x32", normal_32),
+        "threefry_ndtri_fast": (spec, "threefry2x32", {"normal": threefry_fast}),
+        "splitmix64_ndtri": (splitmix, "threefry2x32", {"splitmix64_normal": splitmix64_ndtri}),
+        **{impl: (spec, impl, None) for impl in IMPLS},
+        "threefry_normals_from_32_bits": (spec, "threefry2x32", {"normal": normal_32}),
     }
     exes, chunking = {}, {}
-    for v, (sp, impl, fn) in variants.items():
+    for v, (sp, impl, patch) in variants.items():
         key = _key(plan, impl)
         (run, blocks), (run1, b1) = _runner(sp, 32), _runner(sp, 1)
-        exes[v] = (_compiled(run, key, dyn, 2**62, fn), key, blocks)
-        exe1 = _compiled(run1, key, dyn, 2**62, fn)
+        exes[v] = (_compiled(run, key, dyn, 2**62, patch), key, blocks)
+        exe1 = _compiled(run1, key, dyn, 2**62, patch)
         samples = 5 * blocks * _rollout.BLOCK + 300
         big = _counts(exes[v][0], key, dyn, blocks, samples)
         small = _counts(exe1, key, dyn, b1, samples)
         chunking[v] = {"counts_32_blocks": big, "counts_1_block": small, "equal": big == small}
     rates: dict[str, list[float]] = {v: [] for v in variants}
+    cpu: dict[str, list[float]] = {v: [] for v in variants}
     viol: dict[str, float] = {}
     load: list[list[float]] = []
     for _ in range(rounds):
         load.append(list(os.getloadavg()))
         for v, (exe, key, blocks) in exes.items():
-            r, k = _throughput(exe, key, dyn, blocks, calls)
+            r, c, k = _throughput(exe, key, dyn, blocks, calls)
             rates[v].append(r)
+            cpu[v].append(c)
             viol[v] = k / (calls * blocks * _rollout.BLOCK)
     med = {v: statistics.median(r) for v, r in rates.items()}
-    base = med[BASELINE]
+    med_cpu = {v: statistics.median(r) for v, r in cpu.items()}
     out = {
         "plan": source,
         "normals_per_sample": spec.normals_per_sample,
@@ -156,8 +154,11 @@ def bench(name: str, rounds: int, calls: int) -> dict:
         "variants": {
             v: {
                 "median_rollouts_per_s": med[v],
+                "median_rollouts_per_cpu_s": med_cpu[v],
                 "all_rollouts_per_s": rates[v],
-                "speedup_vs_today": med[v] / base,
+                "all_rollouts_per_cpu_s": cpu[v],
+                "speedup_vs_threefry": med[v] / med[BASELINE],
+                "cpu_speedup_vs_threefry": med_cpu[v] / med_cpu[BASELINE],
                 "violation_probability": viol[v],
                 "chunking": chunking[v],
             }
@@ -165,7 +166,11 @@ def bench(name: str, rounds: int, calls: int) -> dict:
         },
     }
     for v in variants:
-        print(f"{name:20s} {v:36s} {med[v] / 1e3:8.0f} k/s  x{med[v] / base:.2f}", flush=True)
+        print(
+            f"{name:20s} {v:30s} {med[v] / 1e3:7.0f} k/s x{med[v] / med[BASELINE]:.2f}  "
+            f"{med_cpu[v] / 1e3:7.0f} k/cpu-s x{med_cpu[v] / med_cpu[BASELINE]:.2f}",
+            flush=True,
+        )
     return out
 
 

@@ -206,3 +206,32 @@ def test_worker_killed_mid_run_blocks_recomputed_once(client, plans):
     assert counts is not None
     assert (int(counts.valid), int(counts.violations)) == (n, want.violations)
     assert (np.asarray(counts.per_step) / n).tolist() == want.per_step.tolist()
+
+
+# The tests below compile new plan structures on the workers: they stay after the test of one
+# compile per structure (which counts the structures a worker has compiled).
+
+
+def test_splitmix64_counts_on_the_cluster_equal_one_process(client, plans):
+    """`rng="splitmix64"` travels with the tasks. Catches: workers drawing threefry numbers
+    (the option dropped from the task), a block range keyed by task instead of block."""
+    p = plans[1]
+    want = _numbers(verify(p, SAMPLES, seed=11, rng="splitmix64"))
+    (got,) = verify_many([p], SAMPLES, 11, client=client, task_samples=3 * 1024, rng="splitmix64")
+    assert _numbers(got) == want and want["rng"] == "splitmix64"
+    assert want["violations"] != _numbers(verify(p, SAMPLES, seed=11))["violations"]
+
+
+def test_cluster_rate_excludes_the_workers_compile(client, plans):
+    """A run whose workers compile (a chunk size no earlier task used: a new structure on every
+    worker): `rollouts_per_s` is samples over the wall time less the longest compile, so
+    samples / rate + compile_s fits in the call's wall time. Catches: the compile counted as
+    sampling time (then samples / rate alone is about the whole call, and the sum exceeds it
+    by the compile, seconds)."""
+    n = 20 * 1024
+    t = time.perf_counter()
+    (r,) = verify_many(plans[:1], n, 5, client=client, task_samples=2048, chunk_size=2048)
+    wall = time.perf_counter() - t
+    assert r.compile_s > 0.3  # the workers compiled inside their first task
+    assert n / r.rollouts_per_s + r.compile_s <= wall
+    assert n / r.rollouts_per_s < wall - 0.3

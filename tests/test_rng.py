@@ -230,3 +230,5 @@ def test_cli_rng_recorded_only_when_not_default(tmp_path, capsys):
     assert '"rng"' not in plain and '"rng": "splitmix64"' in sm
     want = verify(PLAN, 5000, rng="splitmix64").violations
     assert f'"violations": {want},' in sm
+    assert _cli.main(["verify", str(path), "--rng", "philox"]) == 2
+    assert "argument --rng: invalid choice: 'philox'" in capsys.readouterr().err

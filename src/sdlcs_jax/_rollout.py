@@ -9,7 +9,9 @@ is sharded over `jax.devices()` with `jax.shard_map`.
 Randomness. Block `b` draws all its normals from `fold_in(key(seed), b)` (threefry bits,
 inverted exactly by `_normal.normal`): the numbers of sample `i` depend only on the seed and
 on `i`, never on the chunk size or the device count. Block indices, sample counts and counts
-are int64 (`block_key` folds in the high word of a block past 2^32).
+are int64 (`block_key` folds in the high word of a block past 2^32). The option
+`rng="splitmix64"` (`RolloutSpec.rng`) draws block `b` from SplitMix64 counters instead
+(docs/generators.md); the same properties hold.
 
 Per-sample matrices. The model is evaluated per sample (`vmap(system.matrices)`), exactly as
 the physics says; only the entries that vary with the uncertain parameters are used per

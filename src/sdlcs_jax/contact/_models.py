@@ -66,14 +66,6 @@ class AbstractContactModel(eqx.Module):
         return Solution(sol.lam, self.gap(sol.y, sol.lam), sol.result, sol.stats)
 
 
-def _stack(rows: list, like: Any) -> Any:
-    if isinstance(like, np.ndarray):
-        return np.stack(rows)
-    import jax.numpy as jnp
-
-    return jnp.stack(rows)
-
-
 class Exact(AbstractContactModel):
     r"""The exact LCP $0 \le \lambda \perp q + F\lambda \ge 0$ (the default; the paper's)."""
 
@@ -127,13 +119,28 @@ class Margin(AbstractContactModel):
         self.validate(n)
         return self.m * n if len(self.m) == 1 else self.m
 
+    def _column(self, like: Any, values: list[float]) -> np.ndarray:
+        """`values` (one per channel) shaped to broadcast against `like` (n, *batch)."""
+        return np.asarray(values, dtype=np.float64).reshape((-1,) + (1,) * (like.ndim - 1))
+
+    # One elementwise operation over the whole (n, *batch) array, not a slice and a
+    # re-stack per channel: in the compiled rollout a concatenate inside a loop fusion is
+    # emitted element by element (an index select per element), which took 11-13 % of the
+    # sliding box's throughput. A channel without a margin gets the identity of IEEE
+    # arithmetic, so its values stay bit for bit: q - (+0.0) = q and y + (-0.0) = y, signed
+    # zeros and NaN included (y + (+0.0) would turn -0.0 into +0.0).
+
     def shift(self, q: Any) -> Any:
         m = self._per_channel(q.shape[0])
-        return _stack([q[i] - m[i] if m[i] else q[i] for i in range(q.shape[0])], q)
+        if not any(m):
+            return q
+        return q - self._column(q, list(m))
 
     def gap(self, y: Any, lam: Any) -> Any:
         m = self._per_channel(y.shape[0])
-        return _stack([y[i] + m[i] if m[i] else y[i] for i in range(y.shape[0])], y)
+        if not any(m):
+            return y
+        return y + self._column(y, [v if v else -0.0 for v in m])
 
 
 class Regularised(AbstractContactModel):

@@ -159,12 +159,18 @@ _numbers = dict(samples=SAMPLES, open=rep_open.violations, after=rep_fb.violatio
     "06_why_the_numbers_differ": """\
 import os as _os
 
+import numpy as _np
+
 _live = next(
     c for c in cart if c["form"] == "lcp" and c["u_bound"] == 6.0 and c["lambda_u"] == 10.0
 )
 sj.save_plan(_live["plan"], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "06.json"))
+_dt = next(d for d in dt_rows if d["form"] == "lcp")
+sj.save_plan(_dt["plan"], _os.path.join(_os.environ["SDLCS_PROBE_DIR"], "06_dt.json"))
 _numbers = dict(samples=SAMPLES, margins=MARGINS, margin_p=margin[0.1], live_p=_live["p"],
-                dual=[dict(status=d["status"], left=d["left"]) for d in dual])
+                dual=[dict(status=d["status"], left=d["left"]) for d in dual + inertial],
+                dt=_dt["dt"], dt_p=_dt["p"],
+                coast={k: _np.asarray(v.x)[:, :2].tolist() for k, v in coast.items()})
 """,
     "05_certified_planning": """\
 import os as _os
@@ -253,6 +259,30 @@ def check_numbers(stem: str, got: dict, probe_dir: Path) -> None:
             assert p == sj.verify(paper, got["samples"], contact_model=f"margin:{m:g}").probability
         assert got["margin_p"][0] == 1.0 and got["margin_p"][-1] < 0.2  # exact: 1; 1.5 mm: ~0.07
         assert all(d["status"] in ("optimal", "time_limit") for d in got["dual"])
+        # the dt sweep's model: the registered model's continuous-time matrices, explicit
+        # Euler at the new dt (A = I + dt A_c, B = dt B_c; the contact rows unchanged)
+        dt, paper_dt = got["dt"], 0.033
+        ref = sj.systems.get("cartpole_softwalls", 0.1)[0].nominal.as_dict()
+        live = sj.load_plan(probe_dir / "06_dt.json")
+        mats = live.system.nominal.as_dict()
+        eye = np.eye(4)
+        np.testing.assert_allclose(mats["A"], eye + dt * (ref["A"] - eye) / paper_dt, atol=1e-12)
+        for f in ("B", "C", "g"):
+            np.testing.assert_allclose(mats[f], dt * ref[f] / paper_dt, atol=1e-12)
+        for f in ("D", "E", "F", "h"):
+            np.testing.assert_array_equal(mats[f], ref[f])
+        assert live.task.dt == dt != paper_dt
+        assert got["dt_p"] == sj.verify(live, got["samples"], seed=0).probability
+        # both arms still: the quasi-static box moves one step on its initial velocity and
+        # stops; the box with inertia slides on, slowed by Coulomb friction mu g (mass 1),
+        # until it reaches the left arm at x1 = 0 (a numpy recursion of the sliding box)
+        quasi, inert = (np.asarray(v) for v in got["coast"].values())
+        np.testing.assert_allclose(quasi[1:, 0], 0.1 - 1.1 * paper_dt, atol=1e-12)
+        x, v = 0.1, -1.1
+        for k in range(4):
+            assert inert[k, 0] == pytest.approx(x, abs=1e-12), k
+            x, v = x + paper_dt * v, v + paper_dt * 0.1 * 9.81
+        assert quasi[:, 0].min() > 0.06 and inert[:, 0].min() < -0.1  # it runs into the arm
     elif stem == "05_certified_planning":
         # the certified plan: its certificate re-checks on its own samples, passes below
         # Delta, and its exact Gaussian P (the notebook's integration) uses the budget

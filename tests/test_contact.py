@@ -187,6 +187,28 @@ def test_zero_parameters_are_exact_bit_for_bit():
     assert (r.contact_model, base.contact_model) == ("margin:0", "exact")
 
 
+def test_margin_leaves_a_channel_without_margin_bit_for_bit():
+    """A per-channel margin with a zero entry: that channel's q and gap are returned bit for
+    bit (signed zeros, NaN, ordinary values), in numpy and JAX; the others shift by m.
+
+    Catches: the zero channel's gap computed as y + 0.0 (turns -0.0 into +0.0), the margin
+    column broadcast along the wrong axis (the batch instead of the channels)."""
+    import jax.numpy as jnp
+
+    model = contact.Margin((0.25, 0.0, 0.5))
+    row = [-0.0, 0.0, 1.5, np.nan, -3.0]
+    arr = np.array([row, row, row])  # (3 channels, 5 samples)
+    for xp in (np, jnp):
+        q, y = model.shift(xp.asarray(arr)), model.gap(xp.asarray(arr), None)
+        for out, sign in ((q, -1.0), (y, 1.0)):
+            out = np.asarray(out)
+            assert out.shape == arr.shape
+            np.testing.assert_array_equal(np.signbit(out[1]), np.signbit(arr[1]))
+            np.testing.assert_array_equal(out[1], arr[1])  # NaN == NaN here
+            np.testing.assert_array_equal(out[0], arr[0] + sign * 0.25)
+            np.testing.assert_array_equal(out[2], arr[2] + sign * 0.5)
+
+
 def test_margin_lowers_the_cartpole_violations_monotonically():
     """On the stored cartpole paper-form plan at Delta = 0.1 (P = 1 on the exact LCP): a
     margin lets the walls push within m of the surface, and P falls with m; regularisation

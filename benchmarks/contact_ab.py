@@ -6,7 +6,8 @@ that contain a concatenate in each compiled program (the re-stack's trace).
 
     python benchmarks/contact_ab.py [--plan FILE] [--margin M] [--repeats R]
 
-Prints the ratios (rate / exact's); writes nothing (docs/contact.md quotes a run).
+Prints the ratios (rate / exact's; also the median of each repeat's own ratio); writes
+nothing (docs/contact.md quotes a run).
 """
 
 from __future__ import annotations
@@ -56,6 +57,12 @@ def main() -> None:
             times[label].append(time.perf_counter() - t0)
     med = {s: statistics.median(v) for s, v in times.items()}
     print({s: f"{med[s] * 1e3:.0f} ms, rate ratio {med['exact'] / med[s]:.3f}" for s in labels})
+    # each repeat's own ratio (timings next to each other), then the median over repeats
+    paired = {
+        s: statistics.median(e / t for e, t in zip(times["exact"], times[s], strict=True))
+        for s in labels[1:]
+    }
+    print("paired rate ratios to exact:", {s: round(v, 3) for s, v in paired.items()})
 
 
 if __name__ == "__main__":

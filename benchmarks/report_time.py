@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import machine  # noqa: E402
 
-BASELINE = "b877ecb"  # main before this branch: titles placed by measuring tick labels
+BASELINE = "2f9fa27"  # main before figures were reused across pages (issue 19, second stop)
 RUN = "import sys; from sdlcs_jax._cli import main; sys.exit(main(sys.argv[1:]))"
 
 
@@ -71,15 +71,43 @@ def _figure_times(plans: list[Path], samples: int) -> dict:
     from sdlcs_jax._report import _data, _figures
 
     out: dict[str, list[float]] = {f.name: [] for f in _figures.PAGE_FIGURES}
+    canvases = _figures.Canvases()  # as the report draws: each layout's figure reused
     for path in plans:
         plan = sj.load_plan(path)
         report = sj.verify(plan, samples, 0, progress=False, **sj.report_sampling(samples))
         view = _data.plan_view(path.stem, plan, report, str(path))
         for spec in _figures.PAGE_FIGURES:
             t = time.process_time()
-            spec.draw(view).savefig(io.BytesIO(), dpi=_figures.DPI, format="png")
+            _figures.save(spec.draw(view, canvases), io.BytesIO())
             out[spec.name].append(time.process_time() - t)
     return {k: {"median_cpu_s": statistics.median(v), "plans": len(v)} for k, v in out.items()}
+
+
+def _result(args, plans, samples: int, walls: dict, cpus: dict, figures: dict | None) -> dict:
+    med = {k: statistics.median(v) for k, v in walls.items()}
+    med_cpu = {k: statistics.median(v) for k, v in cpus.items()}
+    return {
+        "benchmark": "sdlcs report verify/plans -o DIR (fresh process each run, wall and CPU)",
+        "machine": machine(),
+        "plans": len(plans),
+        "samples": samples,
+        "repeats": len(walls["current"]),
+        "baseline_revision": args.baseline,
+        "baseline_wall_s": walls["baseline"],
+        "current_wall_s": walls["current"],
+        "baseline_cpu_s": cpus["baseline"],
+        "current_cpu_s": cpus["current"],
+        "median_wall_s": med,
+        "median_cpu_s": med_cpu,
+        "speedup_wall_median": med["baseline"] / med["current"],
+        "speedup_cpu_median": med_cpu["baseline"] / med_cpu["current"],
+        "target_s": 60,
+        "figure_draw_and_png_s_current": figures,
+    }
+
+
+def _write(dest: Path, result: dict) -> None:
+    dest.write_text(json.dumps(result, indent=1) + "\n")
 
 
 def main() -> None:
@@ -96,36 +124,22 @@ def main() -> None:
     current = ROOT / "src"
     walls: dict[str, list[float]] = {"baseline": [], "current": []}
     cpus: dict[str, list[float]] = {"baseline": [], "current": []}
+    name = "report_time_quick.json" if args.quick else "report_time.json"
+    dest = ROOT / "benchmarks" / "results" / name
     with tempfile.TemporaryDirectory() as tmp:
         old = _source(args.baseline, Path(tmp) / "baseline")
         for _ in range(repeats):
-            for name, src in (("baseline", old), ("current", current)):
-                wall, cpu = _time_report(src, plans, samples, Path(tmp) / f"report-{name}")
-                walls[name].append(wall)
-                cpus[name].append(cpu)
-                print(f"{name}: {wall:.1f} s wall, {cpu:.1f} s CPU", flush=True)
-    figures = _figure_times(plans[:3], min(samples, 20_000))
+            for arm, src in (("baseline", old), ("current", current)):
+                wall, cpu = _time_report(src, plans, samples, Path(tmp) / f"report-{arm}")
+                walls[arm].append(wall)
+                cpus[arm].append(cpu)
+                print(f"{arm}: {wall:.1f} s wall, {cpu:.1f} s CPU", flush=True)
+            # written after every pair: on a loaded machine a long run may be cut short
+            _write(dest, _result(args, plans, samples, walls, cpus, None))
+    figures = _figure_times(plans[:4], min(samples, 20_000))  # one system: layouts reused
+    result = _result(args, plans, samples, walls, cpus, figures)
+    _write(dest, result)
     base, cur = (statistics.median(walls[k]) for k in ("baseline", "current"))
-    result = {
-        "benchmark": "sdlcs report verify/plans -o DIR (fresh process each run, wall time)",
-        "machine": machine(),
-        "plans": len(plans),
-        "samples": samples,
-        "repeats": repeats,
-        "baseline_revision": args.baseline,
-        "baseline_wall_s": walls["baseline"],
-        "current_wall_s": walls["current"],
-        "baseline_cpu_s": cpus["baseline"],
-        "current_cpu_s": cpus["current"],
-        "speedup_wall_median": base / cur,
-        "speedup_cpu_median": statistics.median(cpus["baseline"])
-        / statistics.median(cpus["current"]),
-        "target_s": 60,
-        "figure_draw_and_png_s_current": figures,
-    }
-    name = "report_time_quick.json" if args.quick else "report_time.json"
-    dest = ROOT / "benchmarks" / "results" / name
-    dest.write_text(json.dumps(result, indent=1) + "\n")
     keys = ("baseline_wall_s", "current_wall_s", "baseline_cpu_s", "current_cpu_s")
     print(json.dumps({k: result[k] for k in keys}))
     print(f"speedup {base / cur:.2f}x; wrote {dest}")

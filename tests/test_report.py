@@ -392,3 +392,40 @@ def test_importing_the_library_does_not_import_matplotlib():
     code = "import sys, sdlcs_jax; print('matplotlib' in sys.modules)"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+def test_a_reused_figure_draws_exactly_what_a_fresh_one_does():
+    """The report draws a page's figures on the previous page's figures of the same kind and
+    layout (`Canvases`): the pixels must equal a fresh figure's, so nothing of the earlier plan
+    (an artist, a legend, its axis limits) may survive. The two plans share every layout and
+    differ in their data, bounds and limits; the first plan's inputs are zero, so its input
+    axes are given limits (`_min_span`), which must not stay for the second plan."""
+    import io
+
+    from sdlcs_jax._plan import plan_from_inputs
+    from sdlcs_jax._report import _data, _figures
+
+    views = []
+    for path in (FAILING, PASSING):
+        plan = sj.load_plan(path)
+        report = sj.verify(plan, 1024, SEED, progress=False, **sj.report_sampling(1024))
+        views.append(_data.plan_view(path.stem, plan, report, str(path)))
+    failing = views[0]
+    still = plan_from_inputs(failing.plan.system, failing.plan.task, np.zeros_like(failing.plan.u))
+    views[0] = _data.plan_view("still", still, failing.report)
+
+    def pixels(fig):
+        buf = io.BytesIO()
+        _figures.save(fig, buf)
+        buf.seek(0)
+        return matplotlib.image.imread(buf, format="png")
+
+    canvases = _figures.Canvases()
+    for spec in PAGE_FIGURES:
+        first = pixels(spec.draw(views[0], canvases))
+        reused = spec.draw(views[1], canvases)
+        assert reused is spec.draw(views[1], canvases), spec.name  # the same figure again
+        again, fresh = pixels(reused), pixels(spec.draw(views[1]))
+        assert again.shape == fresh.shape, spec.name
+        assert np.array_equal(again, fresh), spec.name
+        assert not np.array_equal(first, fresh), spec.name  # the plans differ on every figure

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -69,13 +70,64 @@ class _Grid:
     legend: float = 0.0  # a band for a figure legend above the first row
 
 
+class Canvases:
+    """Figures kept for reuse, one per figure kind and layout: a page's figure is drawn on the
+    previous page's figure of the same kind and layout, its data artists removed.
+
+    Most of a figure's time is matplotlib building axes and ticks, not drawing data; the plans
+    of one system share every layout, so a report builds each figure once per system. A figure
+    a `Canvases` returns is valid until the next figure of its kind and layout is drawn: save
+    it first. Not thread-safe: one per drawing thread.
+    """
+
+    def __init__(self) -> None:
+        self._figures: dict[tuple, tuple] = {}
+
+    def figure(self, kind: str, panels: int, ncols: int, grid: _Grid):
+        """`(fig, axes)` as `_figure` makes them, cleared of an earlier page's data."""
+        key = (kind, panels, ncols, grid)
+        if key not in self._figures:
+            self._figures[key] = _figure(panels, ncols, grid)
+            return self._figures[key]
+        fig, axes = self._figures[key]
+        for legend in list(fig.legends):
+            legend.remove()
+        for ax in axes:
+            _clear_data(ax)
+        return fig, axes
+
+
+def _clear_data(ax) -> None:
+    """Remove what a figure function added to `ax` (its data, texts and legend), and let it
+    scale to the next data; the axes, ticks, labels and scales stay (the caller sets them)."""
+    for group in (ax.lines, ax.collections, ax.patches, ax.texts, ax.images, ax.artists):
+        for artist in list(group):
+            artist.remove()
+    ax.containers.clear()
+    if ax.legend_ is not None:
+        ax.legend_.remove()
+    ax.relim()  # no artists left: empty data limits, ignored by the next artist's update
+    ax.set_autoscale_on(True)  # set_xlim/set_ylim of the previous page switched it off
+
+
+def _canvas(canvases: Canvases | None, kind: str, panels: int, ncols: int, grid: _Grid):
+    if canvases is None:
+        return _figure(panels, ncols, grid)
+    return canvases.figure(kind, panels, ncols, grid)
+
+
 def _figure(panels: int, ncols: int, grid: _Grid):
     Figure = require_matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     ncols = min(ncols, panels)
     nrows = math.ceil(panels / ncols)
     W = grid.left + grid.right + ncols * grid.width + (ncols - 1) * grid.wgap
     H = grid.top + grid.legend + grid.bottom + nrows * grid.height + (nrows - 1) * grid.hgap
     fig = Figure(figsize=(W, H), dpi=DPI)
+    # its own Agg canvas: `savefig` would make a new one for every file, and with it a new
+    # renderer, whose text-metrics cache (a tenth of the drawing time) then starts empty
+    FigureCanvasAgg(fig)
     gridspec = {
         "left": grid.left / W,
         "right": 1 - grid.right / W,
@@ -189,14 +241,14 @@ def _fan_legend(fig, levels: Sequence[float], paths: int) -> None:
 FAN_GRID = _Grid(width=4.6, height=2.1, top=0.35, legend=0.5)
 
 
-def fans(view: PlanView):
+def fans(view: PlanView, canvases: Canvases | None = None):
     """Sampled state trajectories with quantile bands against every state bound."""
     plan, report, system = view.plan, view.report, view.plan.system
     X, report_bands, steps = report.trajectories, report.bands, view.steps
     if X is None or report_bands is None:
         raise ValueError("report: the fans need a report verified with keep > 0 (report_sampling)")
     nx = system.nx
-    fig, axes = _figure(nx + len(view.other_rows), 2, FAN_GRID)
+    fig, axes = _canvas(canvases, "fans", nx + len(view.other_rows), 2, FAN_GRID)
     for i, ax in enumerate(axes[:nx]):
         bands = {lvl: (lo[:, i], hi[:, i]) for lvl, (lo, hi) in report_bands.items()}
         _fan(ax, steps, X[:, :, i], bands, np.asarray(plan.x)[:, i], view.replay.x[:, i])
@@ -253,13 +305,13 @@ def _rate_axis(ax, floor: float, label: str) -> None:
 VIOLATION_GRID = _Grid(width=8.4, height=1.9, left=1.1, right=1.35, hgap=0.9)
 
 
-def violations(view: PlanView):
+def violations(view: PlanView, canvases: Canvases | None = None):
     """Per-step and per-constraint violation rates with their exact intervals."""
     report, task = view.report, view.plan.task
     n = report.samples
     floor = 0.3 / n
     conf = f"{report.confidence:.0%}"
-    fig, axes = _figure(3, 1, VIOLATION_GRID)
+    fig, axes = _canvas(canvases, "violations", 3, 1, VIOLATION_GRID)
     steps = view.steps
 
     ax = axes[0]
@@ -344,12 +396,12 @@ def _plan_legend(fig, entries) -> None:
     fig.legend(handles=handles, loc="upper center", ncols=len(handles), fontsize=8, frameon=False)
 
 
-def inputs(view: PlanView):
+def inputs(view: PlanView, canvases: Canvases | None = None):
     """The planned inputs u_k with the task's input bounds."""
     plan, system = view.plan, view.plan.system
     u = np.asarray(plan.u)
     lo, hi = np.asarray(plan.task.u_min), np.asarray(plan.task.u_max)
-    fig, axes = _figure(system.nu, 2, PLAN_GRID)
+    fig, axes = _canvas(canvases, "inputs", system.nu, 2, PLAN_GRID)
     for j, ax in enumerate(axes):
         _plan_steps(ax, u[:, j], PLAN_COLOUR)
         for value in (lo[j], hi[j]):
@@ -373,14 +425,14 @@ def inputs(view: PlanView):
     return fig
 
 
-def forces(view: PlanView):
+def forces(view: PlanView, canvases: Canvases | None = None):
     """The planned contact forces against the noise-free replay's, with the planned modes."""
     plan, system = view.plan, view.plan.system
     lam, z, replayed = np.asarray(plan.lam), np.asarray(plan.z), view.replay.lam
     # a channel's axis spans at least 5 % of the largest force of any channel, so that a
     # force of 1e-13 reads as nothing rather than filling its panel
     scale = 0.05 * max(np.abs(lam).max(), np.abs(replayed).max(), 1e-12)
-    fig, axes = _figure(system.nc, 2, PLAN_GRID)
+    fig, axes = _canvas(canvases, "forces", system.nc, 2, PLAN_GRID)
     for i, ax in enumerate(axes):
         for k in np.flatnonzero(z[:, i]):
             ax.axvspan(k, k + 1, color="#c0bfbc", alpha=0.35, lw=0)
@@ -406,12 +458,12 @@ def forces(view: PlanView):
     return fig
 
 
-def modes(view: PlanView):
+def modes(view: PlanView, canvases: Canvases | None = None):
     """Mode agreement per contact channel and jointly, with exact intervals."""
     system, m = view.plan.system, view.modes
     names = view.mode_names
     grid = _Grid(width=7.2, height=0.32 * len(names), left=1.45, right=0.6, top=0.15)
-    fig, axes = _figure(1, 1, grid)
+    fig, axes = _canvas(canvases, "modes", 1, 1, grid)
     ax = axes[0]
     y = np.arange(len(names))
     colours = [BAND_COLOUR] * system.nc + [REPLAY_COLOUR, PLAN_COLOUR]
@@ -502,7 +554,7 @@ class PageFigure:
     name: str
     title: str
     caption: str
-    draw: Callable[[PlanView], object]
+    draw: Callable[..., object]  # (view, canvases=None) -> Figure
 
 
 PAGE_FIGURES = (
@@ -547,6 +599,14 @@ PAGE_FIGURES = (
 )
 
 
+#: zlib level of the PNG files: 1 takes half the encoding time of the default 6, for files
+#: about 10 % larger (a page's figures are flat colours and compress well either way).
+PNG_COMPRESSION = 1
+
+
 def save(fig, path) -> None:
-    """Write `fig` (PNG or SVG by the file name)."""
-    fig.savefig(path, dpi=DPI)
+    """Write `fig`: SVG for a file name ending in .svg, else PNG (also to a binary stream)."""
+    if isinstance(path, (str, os.PathLike)) and os.fspath(path).endswith(".svg"):
+        fig.savefig(path, dpi=DPI)
+    else:
+        fig.savefig(path, dpi=DPI, format="png", pil_kwargs={"compress_level": PNG_COMPRESSION})

@@ -144,13 +144,13 @@ def _save(fig, path: Path) -> tuple[int, int]:
     return round(w), round(h)
 
 
-def _write_page(root: Path, view: PlanView, name: str) -> None:
+def _write_page(root: Path, view: PlanView, name: str, canvases: _figures.Canvases) -> None:
     """One plan's figures and page (run in the drawing thread: matplotlib stays in it)."""
     (root / PLANS_DIR / name).mkdir()
     figures = []
     for spec in _figures.PAGE_FIGURES:
         src = f"{name}/{spec.name}.png"
-        size = _save(spec.draw(view), root / PLANS_DIR / src)
+        size = _save(spec.draw(view, canvases), root / PLANS_DIR / src)
         figures.append((spec.name, spec.title, spec.caption, src, size))
     page = _html.plan_page(view, figures, f"../{INDEX}", _meta([view]))
     (root / PLANS_DIR / f"{name}.html").write_text(page, encoding="utf-8")
@@ -162,6 +162,7 @@ def _write_tree(root: Path, entries: Iterable[ReportEntry]) -> None:
     names: list[str] = []
     pages: list = []
     seen: set[str] = set()
+    canvases = _figures.Canvases()  # used in the drawing thread alone
     # one drawing thread: the caller's verification (XLA, which releases the GIL) runs on
     # while a page is drawn, and matplotlib is only ever used from that one thread
     with concurrent.futures.ThreadPoolExecutor(max_workers=1) as drawer:
@@ -169,7 +170,7 @@ def _write_tree(root: Path, entries: Iterable[ReportEntry]) -> None:
             for e in entries:
                 views.append(plan_view(e.name, e.plan, e.report, e.source))
                 names.append(_page_name(e.name, seen))
-                pages.append(drawer.submit(_write_page, root, views[-1], names[-1]))
+                pages.append(drawer.submit(_write_page, root, views[-1], names[-1], canvases))
         except BaseException:
             for page in pages:
                 page.cancel()  # the pages not yet begun; the one being drawn ends first

@@ -39,6 +39,9 @@ ROW_KEYS = {
     "terminal",
     "lcp_failures",
     "mode_agreement",
+    "mode_agreement_acting",
+    "mode_channels_left_out",
+    "mode_agreement_per_channel",
     "replay_max_dev",
     "paper",
 }
@@ -301,3 +304,47 @@ def test_stored_plans_replay_as_the_readme_says(name):
             assert excess.max() <= 0
         else:
             assert abs(excess[term].max()) < 1e-6
+
+
+def test_box_mode_agreement_is_over_the_acting_channels():
+    """On the sliding box the friction slack gamma (a zero column of C) never realises the
+    plan's mode, so the all-channel joint figure is 0; the row's acting-channel figure must
+    equal the fraction of samples, counted here in numpy from the same draws
+    (`sdlcs_jax.trajectories`), whose channels with a nonzero column of C agree with z at
+    every step (realised contact: y <= epsilon + 1e-9), and the Markdown must show it.
+
+    Catches: the acting figure taken over all channels again (0 here, against about 1), or
+    from C's rows, or the slack kept; per-channel figures dropped or given to the wrong name.
+    """
+    from sdlcs_jax import trajectories
+
+    system, n, seed = "sliding_box", 300, 4
+    md, data = compare(system, samples=n, seed=seed, plans_dir=PLANS)
+    table = [line for line in md.splitlines() if line.startswith("| ") and "---" not in line]
+    assert table[0].rstrip(" |").endswith("mode agreement (acting channels)")
+    assert "gamma left out" in md
+    settings = paper_settings(system)
+    checked = 0
+    for (method, value, contact), row, line in zip(settings, data["rows"], table[1:], strict=True):
+        if method != "miqpcc":
+            continue
+        plan = load_plan(PLANS / plan_filename(system, method, value, contact))
+        C = np.asarray(plan.system.nominal.C)
+        acting = np.any(C != 0, axis=0)
+        names = list(plan.system.contact_names)
+        assert row["mode_channels_left_out"] == [
+            c for c, a in zip(names, acting, strict=True) if not a
+        ]
+        assert row["mode_channels_left_out"] == ["gamma"]
+        y = trajectories(plan, n, seed)["y"]  # (S, N, nc)
+        agree = (y <= plan.task.epsilon + 1e-9) == np.asarray(plan.z, dtype=bool)[None]
+        per_step = agree.all(axis=1)  # (S, nc)
+        assert row["mode_agreement_acting"] == per_step[:, acting].all(axis=1).mean()
+        assert row["mode_agreement"] == per_step.all(axis=1).mean() == 0.0
+        assert row["mode_agreement_per_channel"] == dict(
+            zip(names, per_step.mean(axis=0).tolist(), strict=True)
+        )
+        assert row["mode_agreement_acting"] > 0.5  # the figure the issue asked for
+        assert line.rstrip(" |").endswith(f"{row['mode_agreement_acting']:.3f}")
+        checked += 1
+    assert checked == 8

@@ -75,6 +75,12 @@ def compare(
                 },
                 "lcp_failures": full.lcp_failures,
                 "mode_agreement": full.mode_agreement,
+                # jointly over the channels whose force acts on the state (a nonzero column
+                # of C): the friction slack (gamma) of the box and the dual manipulators is
+                # left out, its realised mode being one of a sticking LCP's many solutions
+                "mode_agreement_acting": full.mode_agreement_acting,
+                "mode_channels_left_out": list(full.mode_channels_left_out),
+                "mode_agreement_per_channel": dict(full.mode_agreement_per_channel),
                 "replay_max_dev": full.replay_max_dev,
                 "paper": (
                     paper.get(method, {}).get(value)
@@ -103,8 +109,9 @@ def _markdown(data: dict) -> str:
         + ("" if model == "exact" else f"; contact model {model}, not the exact LCP")
         + ")",
         "",
-        "| method | setting | plan status | all constraints | terminal set | paper (1000) |",
-        "|---|---|---|---|---|---|",
+        "| method | setting | plan status | all constraints | terminal set | paper (1000) "
+        "| mode agreement (acting channels) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in data["rows"]:
         a, t = r["all"], r["terminal"]
@@ -113,12 +120,22 @@ def _markdown(data: dict) -> str:
         lines.append(
             f"| {r['method']} | {setting} | {r['plan_status']} | "
             f"{_fmt(a['p'])} [{_fmt(a['ci'][0])}, {_fmt(a['ci'][1])}] | "
-            f"{_fmt(t['p'])} [{_fmt(t['ci'][0])}, {_fmt(t['ci'][1])}] | {paper} |"
+            f"{_fmt(t['p'])} [{_fmt(t['ci'][0])}, {_fmt(t['ci'][1])}] | {paper} | "
+            f"{r['mode_agreement_acting']:.3f} |"
         )
+    left_out = sorted({c for r in data["rows"] for c in r["mode_channels_left_out"]})
     lines.append("")
     lines.append(
         "The paper judges MIQPCC plans on all constraints and ERM/CCC on the terminal set; "
         "both are shown for every plan. The nominal plan (noise-free, no setting) is not in "
-        "the paper's tables."
+        "the paper's tables. Mode agreement: the fraction of samples whose realised contact "
+        "modes equal the plan's at every step, jointly over the channels whose force acts on "
+        "the state"
+        + (
+            f" ({', '.join(left_out)} left out: a slack, whose realised mode is one of a "
+            "sticking LCP's many solutions; all channels and each channel in the JSON)."
+            if left_out
+            else " (here every channel; each channel in the JSON)."
+        )
     )
     return "\n".join(lines)

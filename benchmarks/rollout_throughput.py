@@ -127,17 +127,25 @@ def profile(plan, blocks: int = 200) -> dict:
     return out
 
 
-def feedback_ratio(plan, samples: int, repeats: int = 3) -> dict:
+def feedback_ratio(plan, samples: int, repeats: int = 7) -> dict:
     """Rollouts/s of `plan` open-loop and as a policy with TV-LQR gains (unit weights), in
-    alternation (open, feedback, open, ...) after one warm-up call each; medians and ratio."""
+    alternation (open, feedback, open, ...) after one warm-up call each; medians and ratio.
+
+    Two clocks: the verifier's own rate (samples over its sampling wall time) and samples over
+    the process CPU time of the whole `verify` call (both devices' threads; less sensitive to
+    other processes on a loaded machine, and it includes the replay and set-up)."""
     policy = sj.with_gains(plan, sj.lqr_gains(plan.system, plan.task, plan))
     for p in (plan, policy):  # compile both first
         verify(p, 1024, 0, progress=False)
     rates: dict[str, list[float]] = {"open_loop": [], "feedback": []}
+    cpu: dict[str, list[float]] = {"open_loop": [], "feedback": []}
     for r in range(repeats):
         for label, p in (("open_loop", plan), ("feedback", policy)):
+            c = time.process_time()
             rates[label].append(verify(p, samples, r, progress=False).rollouts_per_s)
+            cpu[label].append(samples / (time.process_time() - c))
     med = {k: float(np.median(v)) for k, v in rates.items()}
+    med_cpu = {k: float(np.median(v)) for k, v in cpu.items()}
     return {
         "samples": samples,
         "repeats": repeats,
@@ -146,6 +154,10 @@ def feedback_ratio(plan, samples: int, repeats: int = 3) -> dict:
         "median_open_loop": med["open_loop"],
         "median_feedback": med["feedback"],
         "ratio": med["feedback"] / med["open_loop"],
+        "pair_ratios": [f / o for f, o in zip(rates["feedback"], rates["open_loop"], strict=True)],
+        "open_loop_per_cpu_s": cpu["open_loop"],
+        "feedback_per_cpu_s": cpu["feedback"],
+        "ratio_cpu": med_cpu["feedback"] / med_cpu["open_loop"],
         "target_ratio": 0.8,
     }
 
@@ -184,8 +196,12 @@ def main() -> None:
             plan, source = benchmark_plan(name)
             rec = feedback_ratio(plan, fb_samples) | {"plan": source}
             results["feedback"][name] = rec
-            print(f"{name:22s} feedback / open-loop = {rec['ratio']:.2f}")
-        out = Path(args.out).with_name("rollout_throughput_feedback.json")
+            print(
+                f"{name:22s} feedback / open-loop = {rec['ratio']:.2f} "
+                f"(per CPU second {rec['ratio_cpu']:.2f})"
+            )
+        suffix = "_quick" if args.quick else ""
+        out = Path(args.out).with_name(f"rollout_throughput_feedback{suffix}.json")
         out.write_text(json.dumps(results, indent=1) + "\n")
         print(f"wrote {out}")
         return

@@ -352,7 +352,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
             raw = ubar[j] + sum(Kk[j, i] * dx[i] for i in range(spec.nx))
             clipped = jnp.clip(raw, dyn["u_lo"][j], dyn["u_hi"][j])
             uk.append(clipped)
-            sat.append(clipped != raw)  # a NaN input is not "saturated" (the state shows it)
+            sat.append(clipped != raw)  # a NaN input counts as clipped (NaN != NaN)
         return uk, jnp.stack(sat) if sat else jnp.zeros((0, lanes), dtype=bool)
 
     def step(carry, inp):
@@ -388,8 +388,8 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         # -1 ("cannot tell") never counts; `Report` says None unless the solver counts
         multi = multi + jnp.sum((sol.stats["num_solutions"] > 1) & valid, dtype=jnp.int32)
         out = (jnp.sum(bad & valid[None], axis=1), _event_any(spec, bad) & valid, ~ok & valid)
-        if feedback:
-            out = out + (jnp.sum(sat & valid[None], axis=1, dtype=jnp.int32),)
+        if feedback:  # flags, counted once after the scan (no reduction per step)
+            out = out + (sat,)
         if record:
             out = out + (jnp.stack(xk), sol.lam, sol.y)
         return (x_next, any_l | bad, failed | ~ok, agree, multi), out
@@ -405,8 +405,9 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     )
     xs = (u, w_n, v_n, active[:-1], z) + ((dyn["K"], dyn["xbar"]) if feedback else ())
     (xN, any_l, failed, agree, multi), outs = lax.scan(step, init, xs)
-    if feedback:  # the saturation counts sit after the first three outputs
-        saturated, outs = outs[3], outs[:3] + outs[4:]
+    if feedback:  # the saturation flags (N, nu, S) sit after the first three outputs
+        sat_flags, outs = outs[3], outs[:3] + outs[4:]
+        saturated = jnp.sum(sat_flags & valid[None, None], axis=-1, dtype=jnp.int32)
     else:
         saturated = jnp.zeros((spec.horizon, spec.nu), dtype=jnp.int32)
     bad_N = violated(xN, active[-1])

@@ -60,6 +60,20 @@ def _verify_row(path: Path, plan, report) -> list[str]:
     ]
 
 
+def _saturation_cell(plan, report) -> str:
+    """The worst saturation rate of a policy plan over steps and inputs, where it occurs
+    ("0.5700 k=3 u1" for input u1 at step 3); "-" for an open-loop plan."""
+    import numpy as np
+
+    if report.saturation is None:
+        return "-"
+    sat = np.asarray(report.saturation)  # (N, nu)
+    if sat.size == 0 or not np.any(sat):
+        return fmt_p(0.0)
+    k, j = np.unravel_index(int(np.argmax(sat)), sat.shape)
+    return f"{fmt_p(float(sat[k, j]))} k={k} {plan.system.input_names[j]}"
+
+
 _VERIFY_HEADER = [
     "plan",
     "system",
@@ -120,7 +134,14 @@ def cmd_verify(args) -> int:
         rows.append(row if model.is_exact else [*row, report.contact_model])
         records.append(VerifyRecord(str(path), plan, report))
         reports.append(report)
-    print(table(rows, _VERIFY_HEADER if model.is_exact else [*_VERIFY_HEADER, "contact"]))
+    header = _VERIFY_HEADER if model.is_exact else [*_VERIFY_HEADER, "contact"]
+    policies = any(plan.has_feedback for plan in plans)
+    if policies:  # a column for feedback plans only: an open-loop table stays as it was
+        rows = [
+            [*r, _saturation_cell(p, rep)] for r, p, rep in zip(rows, plans, reports, strict=True)
+        ]
+        header = [*header, "saturated"]
+    print(table(rows, header))
     print(
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
         f"{args.confidence:.0%} Clopper-Pearson intervals; verdict vs the planned delta."
@@ -129,6 +150,12 @@ def cmd_verify(args) -> int:
         print(
             f"Contact model {model.name}: not the exact LCP the plans are judged on (a "
             "sensitivity study of the simulator; the verdicts CI checks use contact model exact)."
+        )
+    if policies:
+        print(
+            "saturated: for a feedback policy, the largest fraction of samples whose input was "
+            "clipped to its bounds, at step k for that input (every step and input: "
+            "`saturation` in --json); '-': an open-loop plan."
         )
     cert_lines, cert_bad = _certificate_lines(files, plans, args.recheck_certificate)
     if cert_lines:

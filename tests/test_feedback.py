@@ -127,6 +127,11 @@ def test_saturation_is_applied_and_counted():
     w_free = X[:, 1] - (X[:, 0] @ A.T + np.outer(u0, B))  # what is left is the noise w_0
     assert np.abs(w_free.mean(0)).max() < 5 * np.sqrt(4e-4 / 5_000)
     np.testing.assert_allclose(np.std(w_free, axis=0), [1e-2, 2e-2], rtol=0.05)
+    # exactly the clipped ones among the same 5,000 samples (not a whole number of blocks:
+    # the lanes past the last sample are not counted)
+    raw0 = 0.5 + 8.0 * (X[:, 0, 0] - 0.2)
+    exact = verify(plan, 5_000, seed=3).saturation * 5_000
+    assert exact[0, 0] == np.count_nonzero(np.abs(raw0) > 1.0) > 0
     rep = verify(plan, 50_000, seed=3)
     sd = np.sqrt(1e-2) * 8.0
     p = stats.norm.sf(0.5 / sd) + stats.norm.cdf(-1.5 / sd)
@@ -354,3 +359,32 @@ def test_simulate_policy_is_the_verifiers_replay():
     zero = sj.simulate_policy(policy, x0=x0, K=np.zeros_like(np.asarray(policy.K)))
     assert zero.x.tobytes() == open_loop.x.tobytes()
     assert zero.lam.tobytes() == open_loop.lam.tobytes()
+
+
+def test_cli_verify_table_shows_saturation(tmp_path, capsys):
+    """`sdlcs verify` gives a feedback plan a "saturated" cell: its worst saturation rate,
+    the step and the input, as `Report.saturation` has them for the same samples; an
+    open-loop plan beside it shows "-", and a table of open-loop plans alone has no such
+    column (and no note). Catches: the column on open-loop tables, the rate of another step
+    or the mean over steps, the step index misread (the only clipping is at step 2)."""
+    from sdlcs_jax._cli import main
+
+    task = task_with(u_min=[-1.0], u_max=[1.0])
+    K = np.zeros((N, 1, 2))
+    K[2, 0, 0] = 8.0  # U[2] = 0: u_2 = clip(8 (x_2,1 - xbar_2,1)) saturates in ~ 1/4
+    open_loop = plan_from_inputs(SYSTEM, task, U)
+    sj.save_plan(open_loop, tmp_path / "open.json")
+    sj.save_plan(with_gains(open_loop, K), tmp_path / "policy.json")
+    argv = ["--samples", "3000", "--seed", "7", "--quiet"]
+    main(["verify", str(tmp_path / "open.json"), str(tmp_path / "policy.json"), *argv])
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line for line in out.splitlines() if line.split()}
+    assert rows["plan"].split()[-1] == "saturated"
+    assert rows["open"].split()[-1] == "-"
+    sat = verify(sj.load_plan(tmp_path / "policy.json"), 3000, seed=7).saturation
+    assert np.count_nonzero(sat) == 1 and 0.05 < sat[2, 0] < 0.5
+    assert rows["policy"].split()[-3:] == [f"{sat[2, 0]:.4f}", "k=2", SYSTEM.input_names[0]]
+    assert "saturated: for a feedback policy" in out
+    main(["verify", str(tmp_path / "open.json"), *argv])
+    alone = capsys.readouterr().out
+    assert "saturated" not in alone and alone.splitlines()[0].split()[-1] == "rollouts/s"

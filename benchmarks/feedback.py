@@ -17,6 +17,9 @@ planner draws no samples): P with its Clopper-Pearson 95 % interval, the saturat
     python benchmarks/feedback.py [--quick] [--samples N] [--time-limit S] [--systems ...]
 
 `--quick`: the cartpole only, 20k samples, 10 s per MIQP (a smoke test, not the table).
+`--feedback-forces lambda_u planned`: also plan with `feedback_forces="planned"` (the
+closed-loop covariance's parametric spread at the last plan's own forces; key
+`planned_forces_planned`), beside the paper's worst case (key `planned`).
 """
 
 from __future__ import annotations
@@ -56,18 +59,35 @@ def _verified(plan, samples: int) -> dict:
     }
 
 
-def one_pair(name: str, delta: float, samples: int, time_limit: float) -> dict:
+def one_pair(
+    name: str, delta: float, samples: int, time_limit: float, forces=("lambda_u",)
+) -> dict:
     stored = sj.load_plan(ROOT / "verify" / "plans" / f"{name}_miqpcc_lcp_d{delta:g}.json")
     out: dict = {"system": name, "delta": delta, "samples": samples}
     out["open_loop"] = _verified(stored, samples)
     K = sj.lqr_gains(stored.system, stored.task, stored)
     out["after_the_fact"] = _verified(sj.with_gains(stored, K), samples)
     system, task = systems.get(name, delta, **LCP_VARIANT_TASK.get(name, {}))
+    for f in forces:  # "planned" (the paper's lambda_u worst case), "planned_planned" ...
+        key = "planned" if f == "lambda_u" else f"planned_forces_{f}"
+        out[key] = _planned(system, task, samples, time_limit, f)
+    return out
+
+
+def _planned(system, task, samples: int, time_limit: float, forces: str) -> dict:
+    """plan_miqpcc(feedback="lqr", feedback_forces=forces), verified; or the planner's error."""
     t = time.perf_counter()
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            plan = plan_miqpcc(system, task, contact="lcp", feedback="lqr", time_limit=time_limit)
+            plan = plan_miqpcc(
+                system,
+                task,
+                contact="lcp",
+                feedback="lqr",
+                feedback_forces=forces,
+                time_limit=time_limit,
+            )
         rec = _verified(plan, samples)
         s = plan.settings
         rec |= {
@@ -82,8 +102,8 @@ def one_pair(name: str, delta: float, samples: int, time_limit: float) -> dict:
     except sj.PlanningError as exc:
         rec = {"error": f"{type(exc).__name__}: {str(exc).splitlines()[0]}"}
     rec["planner_wall_s"] = time.perf_counter() - t
-    out["planned"] = rec
-    return out
+    rec["feedback_forces"] = forces
+    return rec
 
 
 def main() -> None:
@@ -93,6 +113,13 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=None)
     ap.add_argument("--time-limit", type=float, default=None, help="seconds per MIQP")
     ap.add_argument("--systems", nargs="+", default=None)
+    ap.add_argument(
+        "--feedback-forces",
+        nargs="+",
+        default=["lambda_u"],
+        choices=["lambda_u", "planned"],
+        help="plan with each (feedback_forces of plan_miqpcc; default the paper's lambda_u)",
+    )
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "feedback.json"))
     args = ap.parse_args()
     samples = args.samples or (20_000 if args.quick else 1_000_000)
@@ -101,7 +128,13 @@ def main() -> None:
     results: dict = {
         "machine": machine(jax=jax.__version__, devices=[str(d) for d in jax.devices()]),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "settings": {"samples": samples, "seed": SEED, "time_limit": limit, "quick": args.quick},
+        "settings": {
+            "samples": samples,
+            "seed": SEED,
+            "time_limit": limit,
+            "quick": args.quick,
+            "feedback_forces": args.feedback_forces,
+        },
         "targets": {
             "planned": "upper CI <= Delta at every paper Delta, cost <= the open-loop lcp plan's"
         },
@@ -109,20 +142,26 @@ def main() -> None:
     }
     for name in names:
         for delta in sorted(systems.benchmark(name).paper_deltas):
-            rec = one_pair(name, delta, samples, limit)
+            rec = one_pair(name, delta, samples, limit, tuple(args.feedback_forces))
             results["pairs"].append(rec)
-            o, a, p = rec["open_loop"], rec["after_the_fact"], rec["planned"]
-            planned = (
-                p["error"]
-                if "error" in p
-                else (
-                    f"P={p['P']:.4g} [{p['ci'][1]:.3g}] cost={p['cost']:.4g} "
-                    f"sat={p['saturation_max']:.2g}"
+            o, a = rec["open_loop"], rec["after_the_fact"]
+            planned = []
+            for key in (k for k in rec if k.startswith("planned")):
+                p = rec[key]
+                planned.append(
+                    f"{key} "
+                    + (
+                        p["error"]
+                        if "error" in p
+                        else (
+                            f"P={p['P']:.4g} [{p['ci'][1]:.3g}] cost={p['cost']:.4g} "
+                            f"sat={p['saturation_max']:.2g}"
+                        )
+                    )
                 )
-            )
             print(
                 f"{name:20s} {delta:<6g} open P={o['P']:.4g} cost={o['cost']:.4g} | "
-                f"after P={a['P']:.4g} sat={a['saturation_max']:.2g} | planned {planned}",
+                f"after P={a['P']:.4g} sat={a['saturation_max']:.2g} | " + " | ".join(planned),
                 flush=True,
             )
             Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -12,7 +12,13 @@ from scipy import stats
 import sdlcs_jax as sj
 from sdlcs_jax._covariance import propagate_covariance_along_modes
 from sdlcs_jax._errors import PlanFileError
-from sdlcs_jax._feedback import closed_loop_covariance, lqr_gains, mode_dynamics, with_gains
+from sdlcs_jax._feedback import (
+    closed_loop_covariance,
+    force_variances,
+    lqr_gains,
+    mode_dynamics,
+    with_gains,
+)
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._verify import trajectories, verify
 
@@ -388,3 +394,54 @@ def test_cli_verify_table_shows_saturation(tmp_path, capsys):
     main(["verify", str(tmp_path / "open.json"), *argv])
     alone = capsys.readouterr().out
     assert "saturated" not in alone and alone.splitlines()[0].split()[-1] == "rollouts/s"
+
+
+DUAL_STEPS = (17, 18)  # the right arm pushes the box, sliding (lambda-bar 1.1-1.8, lambda_u 5)
+
+
+def test_closed_loop_spread_at_the_planned_forces_matches_the_samples():
+    """The dual manipulators' stored lcp plan (Delta 0.2) with its LQR gains: where the arm
+    pushes the box (steps 16-18) the box's velocity spread comes from the contact's
+    uncertain compliance, F's 1/k times the force. At the plan's own forces
+    (`forces=plan.lam`) the model's box-velocity std equals the sampled one within 4
+    standard errors (std / sqrt(2 S)) at those steps, and the terminal box position std
+    within +-15 %; the paper's worst case lambda_u = 5 over-predicts it 2x.
+    Catches: the forces ignored (lambda_u: 0.064 against 0.041 at step 17), the parametric
+    F term dropped (0.039), the forces of the wrong step (k+1)."""
+    plan = sj.load_plan(STORED / "dual_manipulators_miqpcc_lcp_d0.2.json")
+    s, t = plan.system, plan.task
+    K = lqr_gains(s, t, plan)
+    S = 10_240  # ten blocks
+    X = trajectories(with_gains(plan, K), S, seed=11)["x"]
+    at_plan = closed_loop_covariance(s, t, plan.z, K, forces=np.asarray(plan.lam)).Sigma_x
+    worst = closed_loop_covariance(s, t, plan.z, K).Sigma_x
+    for k in DUAL_STEPS:
+        emp = X[:, k, 1].std()
+        assert abs(np.sqrt(at_plan[k, 1, 1]) - emp) < 4 * emp / np.sqrt(2 * S), k
+        assert np.sqrt(worst[k, 1, 1]) > 1.3 * emp
+    emp_N = X[:, -1, 0].std()
+    assert 0.85 < np.sqrt(at_plan[-1, 0, 0]) / emp_N < 1.15
+    assert np.sqrt(worst[-1, 0, 0]) / emp_N > 2.0
+
+
+def test_forces_lambda_u_is_the_default_and_forces_are_validated():
+    """forces = lambda_u at every step gives the default (the paper's worst case, equal where
+    the sensitivities share a sign, as here); zero forces leave W alone; bad forces name
+    the argument. Catches: the default moved off lambda_u, the forces' C part dropped."""
+    plan = sj.load_plan(STORED / "dual_manipulators_miqpcc_lcp_d0.2.json")
+    s, t = plan.system, plan.task
+    K = lqr_gains(s, t, plan)
+    lam_u = np.broadcast_to(np.asarray(t.lambda_u), (t.horizon, s.nc))
+    a = closed_loop_covariance(s, t, plan.z, K).Sigma_x
+    b = closed_loop_covariance(s, t, plan.z, K, forces=lam_u).Sigma_x
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-20)
+    c_var, f_var = force_variances(s, lam_u)
+    np.testing.assert_allclose(f_var[0], [2.5e-7, 2.5e-7, 0, 0, 0], rtol=1e-12)  # (1e-4 * 5)^2
+    assert not np.any(c_var)  # C carries no uncertain parameter here
+    for bad in (lam_u[:-1], -lam_u, np.full_like(lam_u, np.nan)):
+        with pytest.raises(ValueError, match="forces: expected finite non-negative"):
+            closed_loop_covariance(s, t, plan.z, K, forces=bad)
+    with pytest.raises(ValueError, match="feedback_forces"):
+        from sdlcs_jax.planners import MIQPCC
+
+        MIQPCC(feedback="lqr", feedback_forces="mean")

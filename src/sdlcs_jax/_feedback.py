@@ -36,6 +36,7 @@ __all__ = [
     "ClosedLoop",
     "ModeDynamics",
     "closed_loop_covariance",
+    "force_variances",
     "lqr_gains",
     "mode_dynamics",
     "simulate_policy",
@@ -175,7 +176,7 @@ class ClosedLoop(NamedTuple):
     uncontrollable: list[tuple[int, int]]  # (k, uncontrollable dimension) of the mode
 
 
-def closed_loop_covariance(system: SDLCS, task: Task, z, K) -> ClosedLoop:
+def closed_loop_covariance(system: SDLCS, task: Task, z, K, *, forces=None) -> ClosedLoop:
     r"""$\Sigma_{x_k}$ under the policy with gains `K` along the modes `z` (first order).
 
     $$\Sigma_{x_{k+1}} = (A_k + B_kK_k)\Sigma_{x_k}(A_k + B_kK_k)^\top + W
@@ -185,6 +186,14 @@ def closed_loop_covariance(system: SDLCS, task: Task, z, K) -> ClosedLoop:
     spread $\Sigma_{u_k} = K_k\Sigma_{x_k}K_k^\top$. With K = 0 it is
     `propagate_covariance_along_modes`; exact (no saturation, no mode switch) for a linear
     system with Gaussian noise. Saturation is not modelled (the planner bounds its chance).
+
+    `forces` (N, nc), default None: the paper's worst case, $\Sigma_{C\lambda}$ and
+    $\Sigma_{F\lambda}$ at $\lambda = \lambda_u$ at every step. Given (e.g. the plan's own
+    $\bar\lambda$, `feedback_forces="planned"`), step k uses the first-order spread at
+    $\lambda = $ `forces[k]`: $\sum_j\sigma_j^2((\partial C/\partial\theta_j)\bar\lambda_k)^2$
+    and the same for F (`force_variances`). On the dual manipulators the worst case
+    $\lambda_u = 5$ against planned arm forces of 1.1-1.8 is what makes the default
+    over-predict the box's terminal spread about 2x (docs/feedback.md).
     """
     K = np.asarray(K, dtype=np.float64)
     N, nx, nu = task.horizon, system.nx, system.nu
@@ -192,20 +201,51 @@ def closed_loop_covariance(system: SDLCS, task: Task, z, K) -> ClosedLoop:
         raise ValueError(f"K: expected shape {(N, nu, nx)}, got {K.shape}")
     dyn = mode_dynamics(system, task, z)
     V = np.asarray(system.V, dtype=np.float64)
-    step_noise = sigma_cl(system, task.lambda_u) + np.asarray(system.W, dtype=np.float64)
-    f_var = covariance_parts(system, task, mode="paper")["F lambda_u"]
+    W = np.asarray(system.W, dtype=np.float64)
+    if forces is None:  # the paper's worst case, the same at every step
+        step_noise = np.broadcast_to(sigma_cl(system, task.lambda_u) + W, (N, nx, nx))
+        f_var = covariance_parts(system, task, mode="paper")["F lambda_u"]
+    else:
+        lam = np.asarray(forces, dtype=np.float64)
+        if lam.shape != (N, system.nc) or not np.all(np.isfinite(lam)) or np.any(lam < 0):
+            raise ValueError(
+                f"forces: expected finite non-negative contact forces of shape "
+                f"{(N, system.nc)}, got shape {lam.shape}"
+            )
+        c_var, f_var = force_variances(system, lam)
+        step_noise = np.einsum("ki,ij->kij", c_var, np.eye(nx)) + W
     Sx = np.zeros((N + 1, nx, nx))
     Su = np.zeros((N, nu, nu))
     Sx[0] = np.asarray(task.Sigma0, dtype=np.float64)
     for k in range(N):
         Acl = dyn.A[k] + dyn.B[k] @ K[k]
-        nxt = Acl @ Sx[k] @ Acl.T + step_noise
+        nxt = Acl @ Sx[k] @ Acl.T + step_noise[k]
         Kc, a = dyn.Kc[k], dyn.channels[k]
         if Kc is not None:
             nxt = nxt + Kc @ (V[np.ix_(a, a)] + np.diag(f_var[k, a])) @ Kc.T
         Sx[k + 1] = 0.5 * (nxt + nxt.T)
         Su[k] = K[k] @ Sx[k] @ K[k].T
     return ClosedLoop(Sx, 0.5 * (Su + np.swapaxes(Su, 1, 2)), dyn.paper_steps, dyn.uncontrollable)
+
+
+def force_variances(system: SDLCS, forces) -> tuple[np.ndarray, np.ndarray]:
+    r"""The parametric spread of $C\lambda$ and $F\lambda$ at given contact forces.
+
+    For forces $\lambda_k$ (N, nc): $\sum_j \sigma_j^2((\partial C/\partial\theta_j)
+    \lambda_k)^2$ per state, `(N, nx)`, and the same with $\partial F/\partial\theta_j$ per
+    channel, `(N, nc)` (independent parameters; the first-order spread at $\lambda_k$, where
+    the paper takes the worst case over $0 \le \lambda \le \lambda_u$).
+    """
+    lam = np.asarray(forces, dtype=np.float64)
+    c_var = np.zeros((lam.shape[0], system.nx))
+    f_var = np.zeros((lam.shape[0], system.nc))
+    std = system.param_std
+    for name, sens in system.sensitivities().items():
+        dC = np.asarray(sens.C, dtype=np.float64)
+        dF = np.asarray(sens.F, dtype=np.float64)
+        c_var += std[name] ** 2 * (lam @ dC.T) ** 2
+        f_var += std[name] ** 2 * (lam @ dF.T) ** 2
+    return c_var, f_var
 
 
 def with_gains(plan: Plan, K) -> Plan:

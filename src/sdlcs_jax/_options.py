@@ -37,6 +37,12 @@ SIGMA_X_MODES: tuple[SigmaX, ...] = get_args(SigmaX)
 Feedback = Literal["none", "lqr"]
 FEEDBACK_MODES: tuple[Feedback, ...] = get_args(Feedback)
 
+#: The contact forces at which the closed-loop covariance evaluates the parametric spread of
+#: C lambda and F lambda: "lambda_u" (the paper's worst case, the default) or "planned" (the
+#: last plan's own forces lambda-bar_k, first order like the mode linearisation; docs/feedback.md).
+FeedbackForces = Literal["lambda_u", "planned"]
+FEEDBACK_FORCES: tuple[FeedbackForces, ...] = get_args(FeedbackForces)
+
 #: The MIQP planner's first point: "solver" (a short first solve of the MIP solver, the
 #: default) or "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
 #: single mode flips; `planners/miqp/_first_point.py`).

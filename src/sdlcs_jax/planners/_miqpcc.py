@@ -19,11 +19,13 @@ from .._allocation import RiskAllocation
 from .._lcs import SDLCS
 from .._options import (
     CONTACT_FORMS,
+    FEEDBACK_FORCES,
     FEEDBACK_MODES,
     FIRST_POINTS,
     SIGMA_X_MODES,
     Contact,
     Feedback,
+    FeedbackForces,
     FirstPoint,
     Method,
     SigmaX,
@@ -164,6 +166,11 @@ class MIQPCC(AbstractPlanner):
             the place of `sigma_x` (the closed loop is propagated along the modes).
         feedback_Q, feedback_R: the LQR weights (default identities; see `lqr_gains`).
         feedback_input_risk: each input bound's risk (default Delta / (2 N nu)).
+        feedback_forces: "lambda_u" (default, the paper's worst case) or "planned": the
+            contact forces at which the closed-loop covariance takes the parametric spread of
+            C lambda and F lambda, the worst case lambda_u or the last plan's own forces
+            (`closed_loop_covariance(forces=...)`; docs/feedback.md: on the dual manipulators
+            the worst case over-predicts the box's terminal spread about 2x).
 
     `plan` returns a `Plan` with method "miqpcc"; `plan.settings` records every setting, the
     number of tightening LPs, the forced modes, each solver stage and the planner's wall time.
@@ -182,6 +189,7 @@ class MIQPCC(AbstractPlanner):
     feedback_Q: Any = None
     feedback_R: Any = None
     feedback_input_risk: float | None = None
+    feedback_forces: FeedbackForces = "lambda_u"
     method: ClassVar[Method] = "miqpcc"
 
     def __init__(
@@ -195,6 +203,7 @@ class MIQPCC(AbstractPlanner):
         feedback_Q=None,
         feedback_R=None,
         feedback_input_risk: float | None = None,
+        feedback_forces: FeedbackForces = "lambda_u",
         **solve_settings: Any,
     ):
         # checked first: the covariance model is the planner's own choice
@@ -220,6 +229,8 @@ class MIQPCC(AbstractPlanner):
         self.feedback_Q = feedback_Q
         self.feedback_R = feedback_R
         self.feedback_input_risk = feedback_input_risk
+        check_choice("feedback_forces", feedback_forces, FEEDBACK_FORCES)
+        self.feedback_forces = feedback_forces
 
     def plan(self, system: SDLCS, task: Task) -> Plan:
         from .miqp import solve_along_modes, solve_miqp, solve_with_feedback
@@ -233,6 +244,7 @@ class MIQPCC(AbstractPlanner):
                 Q=self.feedback_Q,
                 R=self.feedback_R,
                 input_risk=self.feedback_input_risk,
+                forces=self.feedback_forces,
             )
         if self.sigma_x == "paper":
             plan = solve_miqp(system, task, self.settings, method="miqpcc")
@@ -298,7 +310,7 @@ def plan_miqpcc(system: SDLCS, task: Task, **settings: Any) -> Plan:
         settings: the fields of `MIQPSettings` (solver, time_limit, mip_gap, tighten,
             tighten_rounds, warm_start, warm_start_time, contact, polish, verbose) and of
             `MIQPCC` (sigma_x, sigma_x_iterations, feedback, feedback_iterations, feedback_Q,
-            feedback_R, feedback_input_risk); any other keyword is passed to
+            feedback_R, feedback_input_risk, feedback_forces); any other keyword is passed to
             `cvxpy.Problem.solve` (e.g. `scip_params={...}`).
 
     Returns:
@@ -315,6 +327,7 @@ _MIQPCC_OWN = (
     "feedback_Q",
     "feedback_R",
     "feedback_input_risk",
+    "feedback_forces",
 )
 
 
@@ -354,5 +367,6 @@ plan_miqpcc.__signature__ = _signature(  # type: ignore[attr-defined]
     inspect.Parameter("feedback_Q", inspect.Parameter.KEYWORD_ONLY, default=None),
     inspect.Parameter("feedback_R", inspect.Parameter.KEYWORD_ONLY, default=None),
     inspect.Parameter("feedback_input_risk", inspect.Parameter.KEYWORD_ONLY, default=None),
+    inspect.Parameter("feedback_forces", inspect.Parameter.KEYWORD_ONLY, default="lambda_u"),
 )
 plan_nominal.__signature__ = _signature()  # type: ignore[attr-defined]

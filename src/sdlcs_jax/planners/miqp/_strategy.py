@@ -395,6 +395,7 @@ def solve_with_feedback(
     Q=None,
     R=None,
     input_risk: float | None = None,
+    forces: str = "lambda_u",
 ) -> Plan:
     r"""`feedback="lqr"`: plan the inputs and TV-LQR gains together (docs/feedback.md).
 
@@ -411,6 +412,10 @@ def solve_with_feedback(
     `input_risk` (r) defaults to $\Delta / (2 N n_u)$: by the union bound, every input stays
     within its bounds (no saturation) with probability at least $1 - \Delta$ under the
     linearised model. Saturation is not a violation (the verifier clips and counts it).
+
+    `forces` ("lambda_u", the paper's worst case, or "planned": the last plan's own
+    $\bar\lambda_k$) is where the closed-loop covariance evaluates the parametric spread
+    of $C\lambda$ and $F\lambda$ (`closed_loop_covariance(forces=...)`).
     """
     import warnings
 
@@ -428,7 +433,8 @@ def solve_with_feedback(
     cl = None
     for _ in range(iterations):
         K = lqr_gains(system, task, z=plans[-1].z, Q=Q, R=R)
-        cl = closed_loop_covariance(system, task, plans[-1].z, K)
+        lam = np.asarray(plans[-1].lam) if forces == "planned" else None
+        cl = closed_loop_covariance(system, task, plans[-1].z, K, forces=lam)
         sd_u = np.sqrt(np.clip(np.diagonal(cl.Sigma_u, axis1=1, axis2=2), 0.0, None))
         plans.append(
             solve_miqp(
@@ -471,4 +477,6 @@ def solve_with_feedback(
         "feedback_uncontrollable_steps": [list(s) for s in cl.uncontrollable],
         "feedback_solve_times": times,
     }
+    if forces != "lambda_u":  # recorded where it is not the paper's (default plans unchanged)
+        record["feedback_forces"] = forces
     return final.replace(K=K, solve_time=sum(times), settings=record)

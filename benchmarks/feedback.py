@@ -19,7 +19,8 @@ planner draws no samples): P with its Clopper-Pearson 95 % interval, the saturat
 `--quick`: the cartpole only, 20k samples, 10 s per MIQP (a smoke test, not the table).
 `--feedback-forces lambda_u planned`: also plan with `feedback_forces="planned"` (the
 closed-loop covariance's parametric spread at the last plan's own forces; key
-`planned_forces_planned`), beside the paper's worst case (key `planned`).
+`planned_forces_planned`), beside the paper's worst case (key `planned`); `--first-point erm`
+the MIQPs' first incumbent from the ERM modes (`MIQPSettings.first_point`); `--deltas` a subset.
 """
 
 from __future__ import annotations
@@ -60,7 +61,12 @@ def _verified(plan, samples: int) -> dict:
 
 
 def one_pair(
-    name: str, delta: float, samples: int, time_limit: float, forces=("lambda_u",)
+    name: str,
+    delta: float,
+    samples: int,
+    time_limit: float,
+    forces=("lambda_u",),
+    first_point: str = "solver",
 ) -> dict:
     stored = sj.load_plan(ROOT / "verify" / "plans" / f"{name}_miqpcc_lcp_d{delta:g}.json")
     out: dict = {"system": name, "delta": delta, "samples": samples}
@@ -70,11 +76,13 @@ def one_pair(
     system, task = systems.get(name, delta, **LCP_VARIANT_TASK.get(name, {}))
     for f in forces:  # "planned" (the paper's lambda_u worst case), "planned_planned" ...
         key = "planned" if f == "lambda_u" else f"planned_forces_{f}"
-        out[key] = _planned(system, task, samples, time_limit, f)
+        out[key] = _planned(system, task, samples, time_limit, f, first_point)
     return out
 
 
-def _planned(system, task, samples: int, time_limit: float, forces: str) -> dict:
+def _planned(
+    system, task, samples: int, time_limit: float, forces: str, first_point: str = "solver"
+) -> dict:
     """plan_miqpcc(feedback="lqr", feedback_forces=forces), verified; or the planner's error."""
     t = time.perf_counter()
     try:
@@ -87,6 +95,7 @@ def _planned(system, task, samples: int, time_limit: float, forces: str) -> dict
                 feedback="lqr",
                 feedback_forces=forces,
                 time_limit=time_limit,
+                first_point=first_point,
             )
         rec = _verified(plan, samples)
         s = plan.settings
@@ -113,6 +122,13 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=None)
     ap.add_argument("--time-limit", type=float, default=None, help="seconds per MIQP")
     ap.add_argument("--systems", nargs="+", default=None)
+    ap.add_argument("--deltas", nargs="+", type=float, default=None, help="default: the paper's")
+    ap.add_argument(
+        "--first-point",
+        default="solver",
+        choices=["solver", "erm"],
+        help="the MIQPs' first incumbent (MIQPSettings.first_point; default the solver's)",
+    )
     ap.add_argument(
         "--feedback-forces",
         nargs="+",
@@ -134,6 +150,7 @@ def main() -> None:
             "time_limit": limit,
             "quick": args.quick,
             "feedback_forces": args.feedback_forces,
+            "first_point": args.first_point,
         },
         "targets": {
             "planned": "upper CI <= Delta at every paper Delta, cost <= the open-loop lcp plan's"
@@ -141,8 +158,10 @@ def main() -> None:
         "pairs": [],
     }
     for name in names:
-        for delta in sorted(systems.benchmark(name).paper_deltas):
-            rec = one_pair(name, delta, samples, limit, tuple(args.feedback_forces))
+        for delta in sorted(args.deltas or systems.benchmark(name).paper_deltas):
+            rec = one_pair(
+                name, delta, samples, limit, tuple(args.feedback_forces), args.first_point
+            )
             results["pairs"].append(rec)
             o, a = rec["open_loop"], rec["after_the_fact"]
             planned = []

@@ -12,7 +12,13 @@ from scipy import stats
 import sdlcs_jax as sj
 from sdlcs_jax._covariance import propagate_covariance_along_modes
 from sdlcs_jax._errors import PlanFileError
-from sdlcs_jax._feedback import closed_loop_covariance, lqr_gains, mode_dynamics, with_gains
+from sdlcs_jax._feedback import (
+    closed_loop_covariance,
+    force_variances,
+    lqr_gains,
+    mode_dynamics,
+    with_gains,
+)
 from sdlcs_jax._plan import plan_from_inputs
 from sdlcs_jax._verify import trajectories, verify
 
@@ -127,6 +133,11 @@ def test_saturation_is_applied_and_counted():
     w_free = X[:, 1] - (X[:, 0] @ A.T + np.outer(u0, B))  # what is left is the noise w_0
     assert np.abs(w_free.mean(0)).max() < 5 * np.sqrt(4e-4 / 5_000)
     np.testing.assert_allclose(np.std(w_free, axis=0), [1e-2, 2e-2], rtol=0.05)
+    # exactly the clipped ones among the same 5,000 samples (not a whole number of blocks:
+    # the lanes past the last sample are not counted)
+    raw0 = 0.5 + 8.0 * (X[:, 0, 0] - 0.2)
+    exact = verify(plan, 5_000, seed=3).saturation * 5_000
+    assert exact[0, 0] == np.count_nonzero(np.abs(raw0) > 1.0) > 0
     rep = verify(plan, 50_000, seed=3)
     sd = np.sqrt(1e-2) * 8.0
     p = stats.norm.sf(0.5 / sd) + stats.norm.cdf(-1.5 / sd)
@@ -354,3 +365,83 @@ def test_simulate_policy_is_the_verifiers_replay():
     zero = sj.simulate_policy(policy, x0=x0, K=np.zeros_like(np.asarray(policy.K)))
     assert zero.x.tobytes() == open_loop.x.tobytes()
     assert zero.lam.tobytes() == open_loop.lam.tobytes()
+
+
+def test_cli_verify_table_shows_saturation(tmp_path, capsys):
+    """`sdlcs verify` gives a feedback plan a "saturated" cell: its worst saturation rate,
+    the step and the input, as `Report.saturation` has them for the same samples; an
+    open-loop plan beside it shows "-", and a table of open-loop plans alone has no such
+    column (and no note). Catches: the column on open-loop tables, the rate of another step
+    or the mean over steps, the step index misread (the only clipping is at step 2)."""
+    from sdlcs_jax._cli import main
+
+    task = task_with(u_min=[-1.0], u_max=[1.0])
+    K = np.zeros((N, 1, 2))
+    K[2, 0, 0] = 8.0  # U[2] = 0: u_2 = clip(8 (x_2,1 - xbar_2,1)) saturates in ~ 1/4
+    open_loop = plan_from_inputs(SYSTEM, task, U)
+    sj.save_plan(open_loop, tmp_path / "open.json")
+    sj.save_plan(with_gains(open_loop, K), tmp_path / "policy.json")
+    argv = ["--samples", "3000", "--seed", "7", "--quiet"]
+    main(["verify", str(tmp_path / "open.json"), str(tmp_path / "policy.json"), *argv])
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line for line in out.splitlines() if line.split()}
+    assert rows["plan"].split()[-1] == "saturated"
+    assert rows["open"].split()[-1] == "-"
+    sat = verify(sj.load_plan(tmp_path / "policy.json"), 3000, seed=7).saturation
+    assert np.count_nonzero(sat) == 1 and 0.05 < sat[2, 0] < 0.5
+    assert rows["policy"].split()[-3:] == [f"{sat[2, 0]:.4f}", "k=2", SYSTEM.input_names[0]]
+    assert "saturated: for a feedback policy" in out
+    main(["verify", str(tmp_path / "open.json"), *argv])
+    alone = capsys.readouterr().out
+    assert "saturated" not in alone and alone.splitlines()[0].split()[-1] == "rollouts/s"
+
+
+DUAL_STEPS = (17, 18)  # the right arm pushes the box, sliding (lambda-bar 1.1-1.8, lambda_u 5)
+
+
+def test_closed_loop_spread_at_the_planned_forces_matches_the_samples():
+    """The dual manipulators' stored lcp plan (Delta 0.2) with its LQR gains: where the arm
+    pushes the box (steps 16-18) the box's velocity spread comes from the contact's
+    uncertain compliance, F's 1/k times the force. At the plan's own forces
+    (`forces=plan.lam`) the model's box-velocity std equals the sampled one within 4
+    standard errors (std / sqrt(2 S)) at those steps, and the terminal box position std
+    within +-15 %; the paper's worst case lambda_u = 5 over-predicts it 2x.
+    Catches: the forces ignored (lambda_u: 0.064 against 0.041 at step 17), the parametric
+    F term dropped (0.039), the forces of the wrong step (k+1)."""
+    plan = sj.load_plan(STORED / "dual_manipulators_miqpcc_lcp_d0.2.json")
+    s, t = plan.system, plan.task
+    K = lqr_gains(s, t, plan)
+    S = 10_240  # ten blocks
+    X = trajectories(with_gains(plan, K), S, seed=11)["x"]
+    at_plan = closed_loop_covariance(s, t, plan.z, K, forces=np.asarray(plan.lam)).Sigma_x
+    worst = closed_loop_covariance(s, t, plan.z, K).Sigma_x
+    for k in DUAL_STEPS:
+        emp = X[:, k, 1].std()
+        assert abs(np.sqrt(at_plan[k, 1, 1]) - emp) < 4 * emp / np.sqrt(2 * S), k
+        assert np.sqrt(worst[k, 1, 1]) > 1.3 * emp
+    emp_N = X[:, -1, 0].std()
+    assert 0.85 < np.sqrt(at_plan[-1, 0, 0]) / emp_N < 1.15
+    assert np.sqrt(worst[-1, 0, 0]) / emp_N > 2.0
+
+
+def test_forces_lambda_u_is_the_default_and_forces_are_validated():
+    """forces = lambda_u at every step gives the default (the paper's worst case, equal where
+    the sensitivities share a sign, as here); zero forces leave W alone; bad forces name
+    the argument. Catches: the default moved off lambda_u, the forces' C part dropped."""
+    plan = sj.load_plan(STORED / "dual_manipulators_miqpcc_lcp_d0.2.json")
+    s, t = plan.system, plan.task
+    K = lqr_gains(s, t, plan)
+    lam_u = np.broadcast_to(np.asarray(t.lambda_u), (t.horizon, s.nc))
+    a = closed_loop_covariance(s, t, plan.z, K).Sigma_x
+    b = closed_loop_covariance(s, t, plan.z, K, forces=lam_u).Sigma_x
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-20)
+    c_var, f_var = force_variances(s, lam_u)
+    np.testing.assert_allclose(f_var[0], [2.5e-7, 2.5e-7, 0, 0, 0], rtol=1e-12)  # (1e-4 * 5)^2
+    assert not np.any(c_var)  # C carries no uncertain parameter here
+    for bad in (lam_u[:-1], -lam_u, np.full_like(lam_u, np.nan)):
+        with pytest.raises(ValueError, match="forces: expected finite non-negative"):
+            closed_loop_covariance(s, t, plan.z, K, forces=bad)
+    with pytest.raises(ValueError, match="feedback_forces"):
+        from sdlcs_jax.planners import MIQPCC
+
+        MIQPCC(feedback="lqr", feedback_forces="mean")

@@ -33,9 +33,11 @@ ROOT = Path(__file__).resolve().parents[1]
 UNIFORM_SEED = 5_000_011  # the uniform plan's evaluation: neither calibration nor certificate
 
 
-def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> dict:
+def one(name, delta, contact, samples, time_limit, iterations, cal_samples, **options) -> tuple:
+    """One certify run: `(row, result or None)`; `options` go to `sj.certify`."""
     task_options = LCP_VARIANT_TASK.get(name, {}) if contact == "lcp" else {}
     system, task = systems.get(name, delta, **task_options)
+    feedback = options.get("feedback", "none")
     t, c = time.perf_counter(), time.process_time()
     try:
         res = sj.certify(
@@ -46,9 +48,11 @@ def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> d
             iterations=iterations,
             calibration_samples=cal_samples,
             certificate_samples=samples,
+            **options,
         )
     except sj.PlanningError as exc:
-        return {"system": name, "delta": delta, "contact": contact, "error": str(exc)[:300]}
+        row = {"system": name, "delta": delta, "contact": contact, "feedback": feedback}
+        return {**row, "error": str(exc)[:300]}, None
     wall, cpu = time.perf_counter() - t, time.process_time() - c
     uni = sj.verify(res.uniform, samples, seed=UNIFORM_SEED, progress=False)
     cert = res.certificate
@@ -58,6 +62,11 @@ def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> d
         "system": name,
         "delta": delta,
         "contact": contact,
+        "feedback": feedback,
+        "options": {
+            k: v for k, v in options.items() if k not in ("starts", "uniform", "warm_start")
+        },
+        "chained": bool(options.get("starts")),
         "uniform": {
             "objective": res.uniform.objective,
             "status": res.uniform.status,
@@ -74,6 +83,7 @@ def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> d
             "p_over_delta": p / delta,
             "iterations": cert.iterations,
             "stop_reason": res.stop_reason,
+            "binding_rows": res.plan.settings["certify"]["binding_rows"],
             "history": [h.record() for h in res.history],
         },
         "samples": samples,
@@ -88,7 +98,7 @@ def one(name, delta, contact, samples, time_limit, iterations, cal_samples) -> d
         "cost_le_uniform": res.plan.objective <= res.uniform.objective * (1 + 1e-9),
         "wall_le_60s": wall <= 60.0,
     }
-    return row
+    return row, res
 
 
 def table(path: str) -> str:
@@ -136,6 +146,18 @@ def main() -> None:
     ap.add_argument("--calibration-samples", type=int, default=50_000)
     ap.add_argument("--time-limit", type=float, default=20.0)
     ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--deltas", nargs="+", type=float, default=None, help="only these Deltas")
+    ap.add_argument("--first-point", choices=["solver", "erm"], default="erm")
+    ap.add_argument("--replan", choices=["miqp", "modes"], default="modes")
+    ap.add_argument(
+        "--chain",
+        nargs="*",
+        default=["dual_manipulators"],
+        help="systems whose Deltas are certified from the smallest up, each starting from the "
+        "previous Delta's plans (default: the dual manipulators)",
+    )
+    ap.add_argument("--feedback", nargs="*", default=["lqr"], help="'lqr': a feedback row too")
+    ap.add_argument("--feedback-contacts", nargs="+", default=["lcp"])
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "certify.json"))
     ap.add_argument("--table", action="store_true", help="print the table of --out and exit")
     args = ap.parse_args()
@@ -143,11 +165,14 @@ def main() -> None:
         print(table(args.out))
         return
     pairs = [(n, d) for n in args.systems for d in systems.benchmark(n).paper_deltas]
+    if args.deltas:
+        pairs = [(n, d) for n, d in pairs if d in args.deltas]
     contacts = args.contacts
     if args.quick:
         pairs = [("cartpole_softwalls", 0.1), ("sliding_box", 0.1)]
         contacts, args.samples, args.iterations, args.time_limit = ["lcp"], 100_000, 3, 10.0
         args.out = str(Path(args.out).with_name("certify_quick.json"))
+    options = {"first_point": args.first_point, "replan": args.replan}
     out = {
         "machine": machine(jax=jax.__version__),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
@@ -157,36 +182,68 @@ def main() -> None:
             "calibration_samples": args.calibration_samples,
             "confidence": 0.95,
             "method": "clopper_pearson",
+            **options,
+            "chain": args.chain,
+            "feedback": args.feedback,
         },
         "runs": [],
     }
+
+    def record(r: dict) -> None:
+        out["runs"].append(r)
+        head = f"{r['system']:20s} {r['delta']:<6g} {r['contact']:<5} {r['feedback']:<4}"
+        if "error" in r:
+            print(f"{head} ERROR {r['error'][:80]}", flush=True)
+        else:
+            u, c = r["uniform"], r["certified"]
+            print(
+                f"{head} uniform J {u['objective']:.4g} P {u['probability']:.3g} | certified "
+                f"{c['verdict']} J {c['objective']:.4g} P {c['probability']:.3g} "
+                f"[{c['ci'][0]:.3g}, {c['ci'][1]:.3g}] P/D {c['p_over_delta']:.2f} it "
+                f"{c['iterations']} ({c['stop_reason']}) {r['wall_s']:.0f} s wall "
+                f"{r['cpu_s']:.0f} s CPU",
+                flush=True,
+            )
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
+
     for contact in contacts:
         samples = args.paper_samples if contact == "paper" and args.paper_samples else args.samples
-        for name, delta in pairs:
-            r = one(
-                name,
-                delta,
-                contact,
-                samples,
-                args.time_limit,
-                args.iterations,
-                args.calibration_samples,
-            )
-            out["runs"].append(r)
-            if "error" in r:
-                print(f"{name:20s} {delta:<6g} {contact:<5} ERROR {r['error'][:80]}", flush=True)
-            else:
-                u, c = r["uniform"], r["certified"]
-                print(
-                    f"{name:20s} {delta:<6g} {contact:<5} uniform J {u['objective']:.4g} "
-                    f"P {u['probability']:.3g} | certified {c['verdict']} J {c['objective']:.4g} "
-                    f"P {c['probability']:.3g} [{c['ci'][0]:.3g}, {c['ci'][1]:.3g}] "
-                    f"P/D {c['p_over_delta']:.2f} it {c['iterations']} ({c['stop_reason']}) "
-                    f"{r['wall_s']:.0f} s",
-                    flush=True,
-                )
-            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-            Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
+        for name in dict.fromkeys(n for n, _ in pairs):
+            deltas = [d for n, d in pairs if n == name]
+            chain = name in args.chain
+            if chain:  # the smallest Delta first: its plans are feasible at the larger ones
+                deltas = sorted(deltas)
+            prev_uniform, prev_plan = None, None
+            for delta in deltas:
+                extra: dict = {}
+                if chain and prev_uniform is not None:
+                    extra = {"warm_start": prev_uniform, "starts": [prev_plan]}
+                common = (name, delta, contact, samples, args.time_limit, args.iterations)
+                r, res = one(*common, args.calibration_samples, **options, **extra)
+                record(r)
+                if res is None:
+                    continue
+                prev_uniform, prev_plan = res.uniform, res.plan
+                if "lqr" in args.feedback and contact in args.feedback_contacts:
+                    # the same uniform plan (not planned again), the open-loop certified plan's
+                    # modes as a candidate; compared with the open-loop certified plan
+                    fb, _ = one(
+                        *common,
+                        args.calibration_samples,
+                        **options,
+                        feedback="lqr",
+                        uniform=res.uniform,
+                        starts=[res.plan],
+                    )
+                    if "error" not in fb:
+                        fb["open_loop_certified"] = {
+                            "objective": res.plan.objective,
+                            "verdict": res.certificate.verdict,
+                            "probability": res.certificate.probability,
+                        }
+                        fb["uniform_planner_s"] = r["certified"]["history"][0]["seconds"]
+                    record(fb)
     print(f"wrote {args.out}")
 
 

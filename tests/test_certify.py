@@ -264,3 +264,93 @@ def test_cli_plan_certify_writes_only_a_certified_plan(result, tmp_path, monkeyp
     monkeypatch.setattr(certify_module, "certify", lambda *a, **k: result)
     assert main(base) == 0
     assert sj.load_plan(out).certificate == result.certificate
+
+
+FEEDBACK_Q = np.diag([1e3, 10.0])  # the closed loop's terminal std 0.019 (open loop 0.031)
+
+
+def exact_closed_loop_probability(plan) -> float:
+    """The same two tails under the plan's policy u = ubar + K (x - xbar): exactly Gaussian
+    (no input bounds, no contact), covariance (A + B K_k) S (A + B K_k)^T + W in numpy."""
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])
+    S, K = SIGMA0, np.asarray(plan.K)
+    for k in range(N):
+        Acl = A + B @ K[k]
+        S = Acl @ S @ Acl.T + W
+    m, s = float(plan.x[N, 0]), float(np.sqrt(S[0, 0]))
+    return float(norm.cdf((LO - m) / s) + norm.sf((HI - m) / s))
+
+
+@pytest.fixture(scope="module")
+def feedback_result(result):
+    return sj.certify(
+        SYSTEM, TASK, **SETTINGS, feedback="lqr", feedback_Q=FEEDBACK_Q, uniform=result.uniform
+    )
+
+
+def test_feedback_certified_on_closed_loop_samples(result, feedback_result):
+    """certify(feedback="lqr"): the plan carries TV-LQR gains of its own modes, its exact
+    closed-loop P sits in [0.8, 1] Delta, its cost is below the open-loop certified plan's
+    (the closed loop's spread is smaller, so its back-offs are), and the certificate covers
+    the exact P. Mutants caught: calibration on open-loop samples (the back-offs stay the
+    open loop's: cost equal to it, P far below Delta), gains dropped (P computed with K = 0
+    exceeds the bound or the plan has no K), the uniform plan re-planned (`uniform=` ignored:
+    a different history start)."""
+    from sdlcs_jax import lqr_gains
+
+    r = feedback_result
+    assert r.certified and r.plan.has_feedback
+    K = lqr_gains(SYSTEM, TASK, z=r.plan.z, Q=FEEDBACK_Q)
+    np.testing.assert_allclose(np.asarray(r.plan.K), K)
+    p = exact_closed_loop_probability(r.plan)
+    assert 0.8 * DELTA <= p <= DELTA
+    lo, hi = r.certificate.interval
+    assert hi <= DELTA and lo <= p <= hi
+    assert r.plan.objective < result.plan.objective * 0.95
+    # the uniform plan is the one given (not planned again), now with its gains
+    np.testing.assert_array_equal(np.asarray(r.uniform.u), np.asarray(result.uniform.u))
+    assert r.uniform.has_feedback
+    # the same plan without its gains breaks the promise the closed loop keeps
+    open_p = exact_probability(r.plan)
+    assert open_p > DELTA
+
+
+def test_feedback_calibration_reads_the_closed_loop(feedback_result):
+    """The calibration margins of a plan with gains are those of the closed loop: their
+    sample std at the terminal step matches the exact closed-loop std, not the open loop's.
+    Mutant caught: margins drawn without the policy."""
+    from sdlcs_jax._calibration import margins
+
+    plan = feedback_result.plan
+    d, _ = margins(plan, 20_000, 5)
+    A, B = np.array([[1.0, 0.1], [0.0, 1.0]]), np.array([[0.0], [0.1]])
+    S_cl, S_ol, K = SIGMA0, SIGMA0, np.asarray(plan.K)
+    for k in range(N):
+        S_cl = (A + B @ K[k]) @ S_cl @ (A + B @ K[k]).T + W
+        S_ol = A @ S_ol @ A.T + W
+    sd = float(np.std(d[:, 1, N]))  # row pos_N_upper: a = e_0
+    assert sd == pytest.approx(np.sqrt(S_cl[0, 0]), rel=0.03)
+    assert np.sqrt(S_ol[0, 0]) > 1.2 * sd
+
+
+def test_mode_fixed_replan_matches_the_miqp(result):
+    """replan="modes" (the default: each re-plan the convex QP of a candidate's modes) and
+    replan="miqp" (a time-limited MIQP from there) give the same re-plan where the modes cannot
+    change (the channel never closes): the MIQP's optimum is its modes' QP. Mutant caught: the
+    mode-fixed QP built without the new back-offs (its plan would cost the uniform plan's) or
+    with the Gaussian ones."""
+    assert {h.how for h in result.history[1:]} == {"modes"}
+    r = sj.certify(SYSTEM, TASK, **SETTINGS, replan="miqp", uniform=result.uniform)
+    assert r.certified
+    assert {h.how for h in r.history[1:]} <= {"miqp from modes", "modes"}
+    # the first re-plan (same uniform plan, same calibration samples, same back-offs): the
+    # QP and the MIQP agree to the solvers' accuracy; later ones draw samples keyed by the
+    # plans' last digits, so only the outcome is compared
+    assert r.history[1].scale == result.history[1].scale
+    assert r.history[1].objective == pytest.approx(result.history[1].objective, rel=1e-6)
+    assert result.history[1].objective < result.uniform.objective * 0.95
+    assert 0.8 * DELTA <= exact_probability(r.plan) <= DELTA
+    with pytest.raises(ValueError, match="uniform: expected the paper's MIQPCC plan"):
+        sj.certify(SYSTEM, TASK, **SETTINGS, uniform=result.plan)
+    with pytest.raises(ValueError, match="replan: expected one of"):
+        sj.certify(SYSTEM, TASK, **SETTINGS, replan="qp")

@@ -37,15 +37,35 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from ._allocation import RiskAllocation
+from ._calibration import (
+    Replanner,
+    input_backoffs,
+    margins,
+    predicted_scale,
+    quantile_backoffs,
+    slack,
+)
+from ._calibration import calibration_samples as calibration_samples_of
 from ._certificate import CERTIFICATE_METHODS, Certificate, CertificateMethod
 from ._errors import InfeasibleError, NoIncumbentError
 from ._lcs import SDLCS
-from ._options import CONTACT_FORMS, Contact, check_choice
+from ._options import (
+    CONTACT_FORMS,
+    FEEDBACK_MODES,
+    FIRST_POINTS,
+    REPLANS,
+    Contact,
+    Feedback,
+    FirstPoint,
+    Replan,
+    check_choice,
+)
 from ._plan import Plan
 from ._probability import clopper_pearson
 from ._task import Task
@@ -65,6 +85,8 @@ class Iteration:
     modes_changed: int | None
     status: str
     seconds: float
+    how: str = "uniform"  # "uniform", "modes", "miqp from modes", "miqp", "same plan"
+    predicted_scale: float | None = None  # the prediction that proposed this scale
 
     def record(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -95,75 +117,6 @@ class CertifyResult:
         return self.certificate.certified
 
 
-def margins(plan: Plan, samples: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    r"""The empirical margins of `plan`'s state rows on `samples` exact-LCP rollouts.
-
-    Returns:
-        `(d, violated)`: `d` `(samples, L, N+1)` with $d_{l,k} = a_l^\top(x_k - \bar x_k)$
-        (deviation from the plan's mean, the quantity a back-off must cover), and
-        `violated` `(samples,)` the joint violation of each rollout (as `verify` counts).
-    """
-    from ._verify import trajectories
-
-    tr = trajectories(plan, samples, seed)
-    G, _, _, _ = plan.task.constraint_arrays()
-    dx = tr["x"] - np.asarray(plan.x)[None]
-    return np.einsum("skn,ln->slk", dx, G), np.asarray(tr["violated"], dtype=bool)
-
-
-def quantile_backoffs(d: np.ndarray, levels: np.ndarray, active: np.ndarray) -> np.ndarray:
-    r"""`(L, N+1)` back-offs: the $(1 - \text{level})$ sample quantile of `d[:, l, k]` where
-    `active`, 0 elsewhere (the "higher" quantile: at most `level` of the samples exceed it)."""
-    out = np.zeros(active.shape)
-    for l, k in np.argwhere(active):
-        out[l, k] = np.quantile(d[:, l, k], 1.0 - levels[l, k], method="higher")
-    return out
-
-
-def _backoffs_of(plan: Plan) -> np.ndarray:
-    """`(L, N+1)` the back-offs `plan` was made with (its own, or the Gaussian ones)."""
-    from scipy.stats import norm
-
-    alloc = plan.risk_allocation
-    if alloc is not None and alloc.backoffs is not None:
-        return np.asarray(alloc.backoffs)
-    G, _, risk, active = plan.task.constraint_arrays()
-    state = alloc.state if alloc is not None else np.where(active, risk[:, None], 0.5)
-    S = np.asarray(plan.Sigma_x)
-    kappa = np.sqrt(np.clip(np.einsum("li,kij,lj->lk", G, S, G), 0.0, None))
-    return np.where(active, norm.isf(np.where(active, state, 0.5)) * kappa, 0.0)
-
-
-def predicted_scale(
-    plan: Plan, d: np.ndarray, risks: np.ndarray, level: float, bracket=(1e-3, 1e4)
-) -> float:
-    r"""The scale $\sigma$ at which the calibration samples `d` predict a joint violation
-    frequency of `level`, if every row keeps the slack it has beyond its back-off in `plan`
-    (a re-planned mean moves with its back-off where the row binds and stays where not)."""
-    G, b, _, active = plan.task.constraint_arrays()
-    margin = b[:, None] - (np.asarray(plan.x) @ G.T).T
-    excess = np.where(active, np.maximum(margin - _backoffs_of(plan), 0.0), np.inf)
-    ds = np.sort(d, axis=0)
-    n = d.shape[0]
-
-    def freq(scale: float) -> float:
-        q = np.minimum(scale * risks, 0.5)
-        idx = np.clip(np.ceil((1.0 - q) * (n - 1)).astype(int), 0, n - 1)
-        back = np.take_along_axis(ds, idx[None], axis=0)[0]
-        limit = np.where(active, back + excess, np.inf)
-        return float(np.mean(np.any(d > limit[None], axis=(1, 2))))
-
-    lo, hi = bracket
-    if freq(hi) <= level:
-        return hi
-    if freq(lo) > level:
-        return lo
-    for _ in range(40):
-        mid = math.sqrt(lo * hi)
-        lo, hi = (mid, hi) if freq(mid) <= level else (lo, mid)
-    return lo
-
-
 def _accept_level(delta: float, n_cal: int, n_cert: int) -> float:
     spread = 1.96 * math.sqrt(delta * (1 - delta))
     return delta - spread * (n_cal**-0.5 + n_cert**-0.5)
@@ -182,7 +135,14 @@ def certify(
     confidence: float = 0.95,
     method: CertificateMethod = "clopper_pearson",
     iterations: int = 6,
-    scale_tolerance: float = 1.25,
+    scale_tolerance: float = 1.05,
+    first_point: FirstPoint = "solver",
+    replan: Replan = "modes",
+    feedback: Feedback = "none",
+    feedback_Q=None,
+    feedback_R=None,
+    starts: Sequence[Plan] = (),
+    uniform: Plan | None = None,
     **planner_options: Any,
 ) -> CertifyResult:
     r"""Plan, calibrate on samples and certify on fresh ones (see the module docstring).
@@ -199,24 +159,43 @@ def certify(
         method: "clopper_pearson" or "sequential".
         iterations: the most planner runs after the uniform plan.
         scale_tolerance: the bisection stops when the bracket on the scale is narrower.
+        first_point: the MIQP's first incumbent where it has no start ("solver" or "erm",
+            `MIQPSettings.first_point`): the uniform plan, and a re-plan none of whose
+            candidate mode sequences is feasible.
+        replan: "modes" (default: the convex QP of the cheapest candidate mode sequence
+            that the new back-offs leave feasible; an MIQP only where none is) or "miqp" (a
+            time-limited MIQP warm-started from that sequence's point). The candidates are
+            the cheapest accepted plan so far, the current plan and `starts`.
+        feedback: "none" (open-loop plans) or "lqr": every plan carries TV-LQR gains along
+            its own modes (`lqr_gains` with `feedback_Q`, `feedback_R`), re-derived at each
+            re-plan; the calibration samples are then the policy's closed-loop rollouts
+            (as the verifier simulates it), their margins give the back-offs, and the
+            input bounds are backed off by the sample quantile of $|K\delta x|$ at the
+            risk $\Delta / (2 N n_u)$.
+        starts: further plans (e.g. a neighbouring Delta's certified plan) whose modes are
+            re-plan candidates.
+        uniform: the paper's plan of this very problem where it is already made (e.g. by an
+            open-loop `certify` run; its gains are replaced under `feedback="lqr"`); it is
+            checked against `task` and `contact` and not planned again.
         planner_options: further `MIQPSettings` fields (e.g. `mip_gap`); `warm_start`
-            applies to the uniform plan (each re-plan starts from the previous plan).
+            applies to the uniform plan (`True`, `False` or a `Plan` to start from).
 
     Determinism: the same seeds give the same plan where every solve is deterministic.
-    SCIP is; a stage cut by a clock is not: the uniform plan's default warm start (a first
-    solve of `warm_start_time` seconds) and any solve that reaches `time_limit`. The
-    calibration samples follow the plan's content (`sample_key`), so a plan that differs in
-    its last digits draws other samples. For a reproducible loop pass `warm_start=False` on
-    problems solved to optimality within the limit.
+    SCIP and the mode-fixed QPs are; a stage cut by a clock is not: the uniform plan's
+    default warm start (a first solve of `warm_start_time` seconds), the "erm" local search's
+    budget and any solve that reaches `time_limit`. The calibration samples follow the plan's
+    content (`sample_key`), so a plan that differs in its last digits draws other samples.
+    For a reproducible loop pass `warm_start=False` on problems solved to optimality within
+    the limit (or `replan="modes"` with a reproducible uniform plan).
 
     Returns:
         A `CertifyResult`; `result.plan.certificate` is set only when it PASSes.
     """
-    from .planners import MIQPCC
-
-    first_start = planner_options.pop("warm_start", True)
     check_choice("contact", contact, CONTACT_FORMS)
     check_choice("method", method, CERTIFICATE_METHODS)
+    check_choice("first_point", first_point, FIRST_POINTS)
+    check_choice("replan", replan, REPLANS)
+    check_choice("feedback", feedback, FEEDBACK_MODES)
     for name, v in (
         ("calibration_samples", calibration_samples),
         ("certificate_samples", certificate_samples),
@@ -233,31 +212,32 @@ def certify(
             f"{seeds[0]}..{seeds[-1]}: the certificate needs samples never used in selection"
         )
     t0 = time.perf_counter()
-    nc = system.nc
-    uniform_alloc = RiskAllocation.uniform(task, nc)
+    planner = Replanner(
+        system,
+        task,
+        contact=contact,
+        replan=replan,
+        feedback=feedback,
+        feedback_Q=feedback_Q,
+        feedback_R=feedback_R,
+        settings={"time_limit": time_limit, "first_point": first_point, **planner_options},
+    )
+    uniform_alloc = RiskAllocation.uniform(task, system.nc)
     _, _, _, active = task.constraint_arrays()
     level = _accept_level(task.delta, calibration_samples, certificate_samples)
+    finite_u = np.isfinite(np.asarray(task.u_min)) | np.isfinite(np.asarray(task.u_max))
+    input_risk = task.delta / (2 * task.horizon * system.nu)
 
-    def run(allocation, start, scale, seed) -> tuple[Plan | None, str, float]:
-        t = time.perf_counter()
-        planner = MIQPCC(
-            contact=contact,
-            time_limit=time_limit,
-            allocation=allocation,
-            warm_start=first_start if start is None else start,
-            **planner_options,
-        )
-        try:
-            return planner.plan(system, task), "planned", time.perf_counter() - t
-        except (InfeasibleError, NoIncumbentError) as exc:
-            return None, type(exc).__name__, time.perf_counter() - t
-
-    uniform, _, seconds = run(None, None, 1.0, seeds[0])
-    if uniform is None:
-        raise InfeasibleError("certify: the uniform (paper's) MIQPCC has no plan")
+    t = time.perf_counter()
+    try:
+        uniform = planner.uniform(uniform)
+    except (InfeasibleError, NoIncumbentError) as exc:
+        raise InfeasibleError(f"certify: the uniform (paper's) MIQPCC has no plan: {exc}") from exc
+    seconds, how = time.perf_counter() - t, "uniform"
     history: list[Iteration] = []
     plan: Plan = uniform
     lo, hi = 0.0, math.inf
+    measured: dict[float, float] = {}  # scale -> calibrated P of its plan
     best: Plan | None = None
     best_p = math.inf
     fallback, fallback_p = uniform, math.inf
@@ -265,10 +245,11 @@ def certify(
     used_seeds: list[int] = []
     prev_z: np.ndarray | None = None
     status, current_scale = "planned", None  # the uniform plan has Gaussian back-offs
+    predicted: float | None = None
     for j in range(iterations + 1):
         seed = seeds[j]
         used_seeds.append(seed)
-        d, violated = margins(plan, calibration_samples, seed)
+        d, violated, du = calibration_samples_of(plan, calibration_samples, seed)
         p_cal = float(np.mean(violated))
         ok = p_cal <= level
         changed = None if prev_z is None else int(np.count_nonzero(np.asarray(plan.z) != prev_z))
@@ -282,6 +263,8 @@ def certify(
                 modes_changed=changed,
                 status=status,
                 seconds=seconds,
+                how=how,
+                predicted_scale=predicted,
             )
         )
         if ok and plan.objective < (best.objective if best is not None else math.inf):
@@ -289,6 +272,7 @@ def certify(
         if p_cal < fallback_p:
             fallback, fallback_p = plan, p_cal
         if current_scale is not None:
+            measured[current_scale] = p_cal
             if ok:
                 lo = max(lo, current_scale)
             else:
@@ -302,9 +286,14 @@ def certify(
             break
         # the next scale: the calibration's prediction where it lies inside the bracket of
         # measured scales; else a proportional step from the measured one
-        new = predicted_scale(plan, d, uniform_alloc.state, level)
+        new = predicted = predicted_scale(plan, d, uniform_alloc.state, level)
         if history[-1].objective is None or (len(history) > 1 and history[-2].objective is None):
             new = 2.0 * lo if hi == math.inf else math.sqrt(lo * hi)  # after a re-plan failed
+        elif lo in measured and hi in measured and 0 < measured[lo] < measured[hi]:
+            # a closed bracket: interpolate log P against log scale (regula falsi), aiming a
+            # little below the level, kept off the bracket's ends
+            frac = math.log(0.97 * level / measured[lo]) / math.log(measured[hi] / measured[lo])
+            new = lo * (hi / lo) ** min(max(frac, 0.1), 0.9)
         elif not lo < new < hi:
             step = level / max(p_cal, 0.25 / calibration_samples)
             base = 1.0 if current_scale is None else current_scale
@@ -317,13 +306,21 @@ def certify(
                 )
         levels = np.minimum(new * uniform_alloc.state, 0.5)
         backoffs = np.where(active, quantile_backoffs(d, levels, active), 0.0)
-        candidate, status, seconds = run(uniform_alloc.with_backoffs(backoffs), plan, new, seed)
+        ib = None
+        if du is not None and np.any(finite_u):
+            ib = input_backoffs(du, min(new * input_risk, 0.5), finite_u)
+        candidates = [c for c in (best, plan, *starts) if c is not None]
+        t = time.perf_counter()
+        candidate, how = planner.plan(uniform_alloc.with_backoffs(backoffs), candidates, ib)
+        seconds = time.perf_counter() - t
         prev_z = np.asarray(plan.z)
         if candidate is None:
             # no plan: these back-offs are too strict, the scale must grow
             lo = max(lo, new)
-            history.append(Iteration(new, seed, None, None, False, None, status, seconds))
-            status, seconds = "recalibrated", 0.0  # the same plan, calibrated again
+            history.append(
+                Iteration(new, seed, None, None, False, None, how, seconds, how, predicted)
+            )
+            status, seconds, how = "recalibrated", 0.0, "same plan"
             continue
         if (
             current_scale is not None
@@ -332,7 +329,7 @@ def certify(
         ):
             stop = "repeat"
             break
-        plan, current_scale = candidate, new
+        plan, current_scale, status = candidate, new, "planned"
     chosen = best if best is not None else fallback
     cert = _certificate(
         chosen,
@@ -349,8 +346,12 @@ def certify(
         **chosen.settings,
         "certify": {
             "contact": contact,
+            "replan": replan,
+            "first_point": first_point,
+            "feedback": feedback,
             "accept_level": level,
             "chosen_probability": best_p if best is not None else fallback_p,
+            "binding_rows": int(np.count_nonzero(slack(chosen) <= 1e-9)),
             "history": [h.record() for h in history],
         },
     }

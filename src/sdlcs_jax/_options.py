@@ -43,6 +43,11 @@ FEEDBACK_MODES: tuple[Feedback, ...] = get_args(Feedback)
 FirstPoint = Literal["solver", "erm"]
 FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
 
+#: How `certify` re-plans under calibrated back-offs: "miqp" (a time-limited MIQP started
+#: from the cheapest feasible candidate mode sequence) or "modes" (that sequence's convex QP).
+Replan = Literal["miqp", "modes"]
+REPLANS: tuple[Replan, ...] = get_args(Replan)
+
 #: The reading of Sigma_y (a task setting): see `sdlcs_jax.planners.sigma_y`.
 SigmaY = Literal["paper", "parametric", "full"]
 SIGMA_Y_MODES: tuple[SigmaY, ...] = get_args(SigmaY)

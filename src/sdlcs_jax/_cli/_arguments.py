@@ -10,7 +10,9 @@ from .._options import (
     EVENTS,
     FAMILYWISE,
     FEEDBACK_MODES,
+    FIRST_POINTS,
     METHODS,
+    REPLANS,
     SIGMA_X_MODES,
     SIGMA_Y_MODES,
 )
@@ -175,6 +177,20 @@ def parser() -> argparse.ArgumentParser:
     )
     cg.add_argument(
         "--certify-iterations", type=horizon_arg, default=6, help="most re-plans of the loop (6)"
+    )
+    cg.add_argument(
+        "--replan",
+        choices=REPLANS,
+        default="modes",
+        help="how the loop re-plans: modes (the convex QP of the cheapest feasible known mode "
+        "sequence; an MIQP only where none is feasible) or miqp (a time-limited MIQP from there)",
+    )
+    cg.add_argument(
+        "--certify-first-point",
+        choices=FIRST_POINTS,
+        default="solver",
+        help="the first incumbent of the loop's MIQPs: solver, or erm (the ERM modes' QP; "
+        "docs/planner.md)",
     )
 
     ve = add(

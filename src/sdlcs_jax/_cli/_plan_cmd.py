@@ -91,6 +91,9 @@ def _certify_plan(args, system, task) -> int:
             certificate_seed=args.certificate_seed,
             method=args.certificate_method,
             iterations=args.certify_iterations,
+            replan=args.replan,
+            first_point=args.certify_first_point,
+            feedback=args.feedback,
             solver=args.solver,
             mip_gap=args.mip_gap,
         )

@@ -84,6 +84,7 @@ def one(name, delta, contact, samples, time_limit, iterations, cal_samples, **op
             "iterations": cert.iterations,
             "stop_reason": res.stop_reason,
             "binding_rows": res.plan.settings["certify"]["binding_rows"],
+            "scale_capped": res.plan.settings["certify"]["scale_capped"],
             "history": [h.record() for h in res.history],
         },
         "samples": samples,
@@ -105,9 +106,10 @@ def table(path: str) -> str:
     """The markdown table of a results file (docs/certify.md)."""
     data = json.loads(Path(path).read_text())
     lines = [
-        "| system | Delta | contact | uniform J | uniform P [95 % CI] | certified J | "
-        "certified P [95 % CI] | P/Delta | runs (stop) | wall / CPU s | targets missed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| system | Delta | contact | policy | uniform J | uniform P [95 % CI] | certified J | "
+        "certified P [95 % CI] | P/Delta | J vs open-loop certified | runs (stop) | "
+        "wall / CPU s | targets missed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     names = {
         "upper_le_delta": "upper > Delta",
@@ -116,21 +118,27 @@ def table(path: str) -> str:
         "wall_le_60s": "> 60 s",
     }
     for r in data["runs"]:
+        head = f"| {r['system']} | {r['delta']:g} | {r['contact']} | {r.get('feedback', 'none')} |"
         if "error" in r:
-            lines.append(
-                f"| {r['system']} | {r['delta']:g} | {r['contact']} | error: "
-                f"{r['error'][:60]} |||||||"
-            )
+            lines.append(f"{head} error: {r['error'][:60]} |||||||||")
             continue
         u, c = r["uniform"], r["certified"]
-        missed = ", ".join(v for k, v in names.items() if not r["targets"][k]) or "-"
+        missed = [v for k, v in names.items() if not r["targets"][k]]
+        if not r["targets"]["cost_le_uniform"] and u["ci"][0] > r["delta"]:
+            missed[missed.index("cost > uniform")] = "cost > uniform (which breaks its promise)"
+        if not r["targets"]["p_ge_half_delta"] and c.get("scale_capped"):
+            missed.append("(cannot bind)")
+        ol = r.get("open_loop_certified")
+        vs = f"{c['objective'] / ol['objective'] - 1:+.1%}" if ol else "-"
+        wall = f"{r['wall_s']:.0f} / {r['cpu_s']:.0f}"
+        if "uniform_planner_s" in r:
+            wall += f" (+{r['uniform_planner_s']:.0f})"
         lines.append(
-            f"| {r['system']} | {r['delta']:g} | {r['contact']} | {u['objective']:.4g} | "
+            f"{head} {u['objective']:.4g} | "
             f"{u['probability']:.3g} [{u['ci'][0]:.3g}, {u['ci'][1]:.3g}] | "
             f"{c['objective']:.4g} | {c['verdict']} {c['probability']:.3g} "
-            f"[{c['ci'][0]:.3g}, {c['ci'][1]:.3g}] | {c['p_over_delta']:.2f} | "
-            f"{c['iterations']} ({c['stop_reason']}) | {r['wall_s']:.0f} / {r['cpu_s']:.0f} | "
-            f"{missed} |"
+            f"[{c['ci'][0]:.3g}, {c['ci'][1]:.3g}] | {c['p_over_delta']:.2f} | {vs} | "
+            f"{c['iterations']} ({c['stop_reason']}) | {wall} | {', '.join(missed) or '-'} |"
         )
     return "\n".join(lines)
 
@@ -145,16 +153,16 @@ def main() -> None:
     ap.add_argument("--paper-samples", type=int, default=None, help="default: --samples")
     ap.add_argument("--calibration-samples", type=int, default=50_000)
     ap.add_argument("--time-limit", type=float, default=20.0)
-    ap.add_argument("--iterations", type=int, default=6)
+    ap.add_argument("--iterations", type=int, default=8)
     ap.add_argument("--deltas", nargs="+", type=float, default=None, help="only these Deltas")
     ap.add_argument("--first-point", choices=["solver", "erm"], default="erm")
     ap.add_argument("--replan", choices=["miqp", "modes"], default="modes")
     ap.add_argument(
         "--chain",
         nargs="*",
-        default=["dual_manipulators"],
+        default=list(systems.names()),
         help="systems whose Deltas are certified from the smallest up, each starting from the "
-        "previous Delta's plans (default: the dual manipulators)",
+        "previous Delta's plans (default: every system)",
     )
     ap.add_argument("--feedback", nargs="*", default=["lqr"], help="'lqr': a feedback row too")
     ap.add_argument("--feedback-contacts", nargs="+", default=["lcp"])

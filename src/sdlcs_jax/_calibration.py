@@ -22,6 +22,7 @@ from ._plan import Plan
 from ._task import Task
 
 __all__ = [
+    "SCALE_BRACKET",
     "backoffs_of",
     "input_deviations",
     "margins",
@@ -108,8 +109,13 @@ def slack(plan: Plan) -> np.ndarray:
     return np.where(active, np.maximum(margin - backoffs_of(plan), 0.0), np.inf)
 
 
+#: the range of the global risk scale `predicted_scale` searches (at the top every row's
+#: back-off is its median or more: `min(scale * r, 0.5)`)
+SCALE_BRACKET = (1e-3, 1e4)
+
+
 def predicted_scale(
-    plan: Plan, d: np.ndarray, risks: np.ndarray, level: float, bracket=(1e-3, 1e4)
+    plan: Plan, d: np.ndarray, risks: np.ndarray, level: float, bracket=SCALE_BRACKET
 ) -> float:
     r"""The scale $\sigma$ at which the calibration samples `d` predict a joint violation
     frequency of `level`, if every row keeps the slack it has beyond its back-off in `plan`

@@ -17,13 +17,28 @@ $$\hat P_j + 1.96\sqrt{\Delta(1-\Delta)}\,(n_{cal}^{-1/2} + n_{cert}^{-1/2}) \le
 
 The next $\sigma$ is the one at which the current calibration samples predict
 $\hat P$ = the acceptance level (each row keeping its slack beyond its back-off,
-`predicted_scale`); where that falls outside the bracket of measured scales (accepted below,
-rejected above), a step proportional to level / $\hat P_j$ from the measured scale, and the
-bracket's geometric middle where that too falls outside. The loop stops when an accepted plan's
-$\hat P_j$ is within 10 % of the acceptance level or the bracket is narrower than a factor
-`scale_tolerance` ("converged"), when a re-plan repeats the last modes at the same scale
-("repeat"), or after `iterations` planner runs ("iteration_limit"). The cheapest accepted plan
-is kept (the uniform plan is a candidate too: its own calibration is iteration 0).
+`predicted_scale`); once the bracket of measured scales is closed (accepted below, rejected
+above), an interpolation of $\log\hat P$ against $\log\sigma$ between its ends; a
+proportional step (level / $\hat P_j$) where the prediction leaves an open bracket. The loop
+stops when an accepted plan's $\hat P_j$ is within 10 % of the acceptance level or the
+bracket is narrower than a factor `scale_tolerance` ("converged"), when a re-plan repeats the
+last modes at the same scale ("repeat"), or after `iterations` planner runs
+("iteration_limit"). The cheapest accepted plan is kept (the uniform plan is a candidate
+too: its own calibration is iteration 0).
+
+**The re-plan** (`_calibration.Replanner`). The candidates are the mode sequences of the
+cheapest accepted plan so far, of the current plan and of `starts`; each one's convex QP
+under the new back-offs is solved (a sequence the back-offs make infeasible drops out).
+`replan="modes"` (default) keeps the cheapest: a deterministic re-plan of a fraction of a
+second whose cost falls as the back-offs shrink, so the scale search sees a monotone
+problem. `replan="miqp"` starts a time-limited MIQP from it (from `first_point` where no
+candidate is feasible, as it also does under "modes").
+
+**Feedback** (`feedback="lqr"`). Every plan of the loop is a policy: TV-LQR gains along its
+own modes (`lqr_gains`), re-derived at each re-plan. The calibration samples are the
+closed-loop rollouts the verifier makes of that policy, so the empirical back-offs are the
+closed loop's (the mode-linearised closed-loop covariance is not used); the input bounds are
+moved in by the sample quantile of $|K_k\delta x_k|$ at the risk $\sigma\Delta/(2Nn_u)$.
 
 **The certificate.** The kept plan is verified once on `certificate_samples` fresh rollouts
 with the certificate seed (disjoint from every calibration seed; checked), by Clopper-Pearson
@@ -44,6 +59,7 @@ import numpy as np
 
 from ._allocation import RiskAllocation
 from ._calibration import (
+    SCALE_BRACKET,
     Replanner,
     input_backoffs,
     margins,
@@ -246,6 +262,7 @@ def certify(
     prev_z: np.ndarray | None = None
     status, current_scale = "planned", None  # the uniform plan has Gaussian back-offs
     predicted: float | None = None
+    capped = False  # a prediction at the bracket's top: no scale makes the samples bind
     for j in range(iterations + 1):
         seed = seeds[j]
         used_seeds.append(seed)
@@ -287,6 +304,7 @@ def certify(
         # the next scale: the calibration's prediction where it lies inside the bracket of
         # measured scales; else a proportional step from the measured one
         new = predicted = predicted_scale(plan, d, uniform_alloc.state, level)
+        capped = capped or predicted >= SCALE_BRACKET[1]
         if history[-1].objective is None or (len(history) > 1 and history[-2].objective is None):
             new = 2.0 * lo if hi == math.inf else math.sqrt(lo * hi)  # after a re-plan failed
         elif lo in measured and hi in measured and 0 < measured[lo] < measured[hi]:
@@ -352,6 +370,7 @@ def certify(
             "accept_level": level,
             "chosen_probability": best_p if best is not None else fallback_p,
             "binding_rows": int(np.count_nonzero(slack(chosen) <= 1e-9)),
+            "scale_capped": bool(capped),
             "history": [h.record() for h in history],
         },
     }

@@ -61,6 +61,7 @@ from ._allocation import RiskAllocation
 from ._calibration import (
     SCALE_BRACKET,
     Replanner,
+    backoffs_of,
     input_backoffs,
     margins,
     predicted_scale,
@@ -254,6 +255,15 @@ def certify(
     plan: Plan = uniform
     lo, hi = 0.0, math.inf
     measured: dict[float, float] = {}  # scale -> calibrated P of its plan
+    made: dict[float, np.ndarray] = {}  # scale -> the back-offs its plan was made with
+
+    def width() -> float:
+        """How far apart the back-offs of the bracket's ends are (relative; 0 if unknown)."""
+        if lo not in made or hi not in made:
+            return 0.0
+        a, b = made[lo][active], made[hi][active]
+        return float(np.max(np.abs(b - a)) / max(float(np.max(np.abs(a))), 1e-300))
+
     best: Plan | None = None
     best_p = math.inf
     fallback, fallback_p = uniform, math.inf
@@ -290,28 +300,33 @@ def certify(
             fallback, fallback_p = plan, p_cal
         if current_scale is not None:
             measured[current_scale] = p_cal
+            made[current_scale] = backoffs_of(plan)
             if ok:
                 lo = max(lo, current_scale)
             else:
                 hi = min(hi, current_scale)
         if j == iterations:
             break
-        if (lo > 0 and hi < math.inf and hi / lo <= scale_tolerance) or (
+        narrow = lo > 0 and hi < math.inf and hi / lo <= scale_tolerance
+        if (narrow and width() <= scale_tolerance - 1) or (
             ok and current_scale is not None and p_cal >= 0.9 * level
         ):
             stop = "converged"
             break
         # the next scale: the calibration's prediction where it lies inside the bracket of
         # measured scales; else a proportional step from the measured one
+        frac: float | None = None
         new = predicted = predicted_scale(plan, d, uniform_alloc.state, level)
         capped = capped or predicted >= SCALE_BRACKET[1]
         if history[-1].objective is None or (len(history) > 1 and history[-2].objective is None):
             new = 2.0 * lo if hi == math.inf else math.sqrt(lo * hi)  # after a re-plan failed
         elif lo in measured and hi in measured and 0 < measured[lo] < measured[hi]:
-            # a closed bracket: interpolate log P against log scale (regula falsi), aiming a
-            # little below the level, kept off the bracket's ends
+            # a closed bracket: interpolate log P between its ends (regula falsi), aiming a
+            # little below the level, kept off the ends; the back-offs are interpolated
+            # between those the two ends were made with (below)
             frac = math.log(0.97 * level / measured[lo]) / math.log(measured[hi] / measured[lo])
-            new = lo * (hi / lo) ** min(max(frac, 0.1), 0.9)
+            frac = min(max(frac, 0.1), 0.9)
+            new = lo * (hi / lo) ** frac
         elif not lo < new < hi:
             step = level / max(p_cal, 0.25 / calibration_samples)
             base = 1.0 if current_scale is None else current_scale
@@ -323,7 +338,13 @@ def certify(
                     else (2.0 * lo if hi == math.inf else hi / 2.0)
                 )
         levels = np.minimum(new * uniform_alloc.state, 0.5)
-        backoffs = np.where(active, quantile_backoffs(d, levels, active), 0.0)
+        if frac is not None and lo in made and hi in made:
+            # the segment between the bracket's back-offs: where the samples' distribution
+            # moves with the plan (the paper form's biased mean), the quantiles of the current
+            # plan's samples would jump between two regimes; the segment is monotone
+            backoffs = made[lo] + frac * (made[hi] - made[lo])
+        else:
+            backoffs = np.where(active, quantile_backoffs(d, levels, active), 0.0)
         ib = None
         if du is not None and np.any(finite_u):
             ib = input_backoffs(du, min(new * input_risk, 0.5), finite_u)
@@ -343,6 +364,7 @@ def certify(
         if (
             current_scale is not None
             and math.isclose(new, current_scale, rel_tol=1e-12)
+            and np.array_equal(backoffs, backoffs_of(plan))
             and np.array_equal(np.asarray(candidate.z), prev_z)
         ):
             stop = "repeat"

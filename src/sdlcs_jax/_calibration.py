@@ -12,6 +12,7 @@ r"""The calibration step of `certify`: what the samples of a plan say, and the r
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -166,7 +167,9 @@ def mode_fixed_plan(
         if np.any(lo > hi):
             return None
         coef = coef.replace(u_lo=lo, u_hi=hi)
-    point = polish(system, task, coef, np.asarray(modes, dtype=bool), solver=solver)
+    with warnings.catch_warnings():  # "inaccurate": polish returns None, the sequence drops out
+        warnings.simplefilter("ignore", UserWarning)
+        point = polish(system, task, coef, np.asarray(modes, dtype=bool), solver=solver)
     if point is None:
         return None
     info = SolveInfo(status="optimal", gap=0.0, solve_time=0.0, solver=solver)

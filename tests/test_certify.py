@@ -261,9 +261,15 @@ def test_cli_plan_certify_writes_only_a_certified_plan(result, tmp_path, monkeyp
     monkeypatch.setattr(certify_module, "certify", lambda *a, **k: failed)
     assert main(base) == 1 and not out.exists()
     assert "not certified, no plan written" in capsys.readouterr().err
-    monkeypatch.setattr(certify_module, "certify", lambda *a, **k: result)
+    seen: dict = {}
+    monkeypatch.setattr(certify_module, "certify", lambda *a, **k: seen.update(k) or result)
     assert main(base) == 0
     assert sj.load_plan(out).certificate == result.certificate
+    assert (seen["replan"], seen["first_point"], seen["feedback"]) == ("modes", "solver", "none")
+    # the loop's options reach certify (--feedback was once ignored under --certify)
+    options = ["--feedback", "lqr", "--replan", "miqp", "--certify-first-point", "erm"]
+    assert main([*base, *options]) == 0
+    assert (seen["replan"], seen["first_point"], seen["feedback"]) == ("miqp", "erm", "lqr")
 
 
 FEEDBACK_Q = np.diag([1e3, 10.0])  # the closed loop's terminal std 0.019 (open loop 0.031)

@@ -7,7 +7,7 @@ import pytest
 from sdlcs_jax import load_plan, systems
 from sdlcs_jax.planners import MIQPSettings, plan_miqpcc
 from sdlcs_jax.planners.miqp import coefficients, constraint_violation, tighten
-from sdlcs_jax.planners.miqp._first_point import ModeQP, first_point, local_search
+from sdlcs_jax.planners.miqp._first_point import PRUNE_TOL, ModeQP, first_point, local_search
 from sdlcs_jax.planners.miqp._precheck import precheck
 
 STORED = "verify/plans/cartpole_softwalls_miqpcc_d0.5.json"  # proven optimal (gap <= 1e-5)
@@ -78,7 +78,97 @@ def test_plan_with_first_point_erm_finds_the_same_optimum():
 
 
 def test_first_point_option_is_checked():
-    with pytest.raises(ValueError, match=r"first_point: expected one of \('solver', 'erm'\)"):
+    with pytest.raises(
+        ValueError, match=r"first_point: expected one of \('solver', 'erm', 'nominal'\)"
+    ):
         MIQPSettings(first_point="relaxation")
     with pytest.raises(ValueError, match="first_point_time: expected a non-negative"):
         MIQPSettings(first_point_time=-1.0)
+
+
+BOX = "verify/plans/sliding_box_miqpcc_d0.5.json"  # best known (gap 2 %)
+
+
+@pytest.fixture(scope="module")
+def box():
+    system, task = systems.get("sliding_box", delta=0.5)
+    coef = coefficients(system, task)
+    coef = coef.replace(forced=precheck(system, task, coef=coef).forced)
+    coef, _ = tighten(system, task, coef)
+    return system, task, coef
+
+
+def test_mode_qp_gradient_bounds_every_flip_and_is_the_derivative(box):
+    r"""At the stored box plan's modes, the multipliers' gradient g satisfies the convexity
+    bound $J(z + t d) \ge J(z) + t g^\top d$ for every free single flip, at t = 1 (the flip)
+    and at t = 1e-3 (fractional z, re-solved by a second, independent QP), and where the
+    QP is not degenerate it is the one-sided derivative (finite differences, 1 %).
+
+    Catches: a multiplier term dropped or of the wrong sign (the bound fails: a flip costs
+    less than it says), a gradient scaled up (not the derivative any more).
+    """
+    system, task, coef = box
+    z = np.asarray(load_plan(BOX).z)
+    cost, grad = ModeQP(system, task, coef).solve(z)
+    assert np.isfinite(cost) and grad is not None
+    ref, t = ModeQP(system, task, coef), 1e-3
+    bounds, steps, flips = [], [], []
+    for k, i in np.argwhere(coef.forced < 0):
+        d = 1.0 - 2.0 * z[k, i]
+        moved = z.astype(np.float64)
+        moved[k, i] += t * d
+        flipped = z.copy()
+        flipped[k, i] = not flipped[k, i]
+        bounds.append(grad[k, i] * d)
+        steps.append((ref.cost(moved) - cost) / t)
+        flips.append(ref.cost(flipped) - cost)
+    bounds, steps, flips = map(np.asarray, (bounds, steps, flips))
+    assert np.all(flips >= bounds - 1e-7)
+    assert np.all(steps >= bounds - 1e-4 * (1 + np.abs(bounds)))
+    informative = np.abs(bounds) > 1e-6
+    assert np.count_nonzero(bounds < -1e-6) >= 10  # the bound has something to say
+    close = np.abs(steps - bounds) <= 1e-2 * np.abs(bounds)
+    assert np.count_nonzero(close & informative) >= informative.sum() // 2
+
+
+@pytest.mark.parametrize("strategy", ["erm", "nominal"])
+def test_search_ends_at_a_single_flip_local_optimum(box, strategy):
+    """Run to its end, the guided search stops at modes that no single flip of a free mode
+    improves (checked by brute force over all 60 flips with a fresh QP), feasible, at or
+    below the best known box plan (0.2874; both strategies measured to reach it).
+
+    Catches: a pruning rule that skips improving flips (wrong sign of the bound), a search
+    that stops early, flips of forced modes.
+    """
+    system, task, coef = box
+    point, record = first_point(system, task, coef, budget=60.0, strategy=strategy)
+    assert point is not None and record["local_optimum"] is True
+    assert record["seed"] == ("nominal" if strategy == "nominal" else "erm")
+    viol = constraint_violation(system, task, coef, point.u, point.x, point.lam, point.z)
+    assert max(viol.values()) <= 1e-6, viol
+    assert np.all((coef.forced < 0) | (point.z == (coef.forced == 1)))
+    ref = ModeQP(system, task, coef)
+    for k, i in np.argwhere(coef.forced < 0):
+        flipped = point.z.copy()
+        flipped[k, i] = not flipped[k, i]
+        assert ref.cost(flipped) >= point.objective * (1 - 2 * PRUNE_TOL)
+    assert point.objective <= load_plan(BOX).objective * (1 + 1e-6)
+    assert point.objective < record["seed_cost"]
+
+
+def test_threads_two_gives_the_same_optimum_and_is_recorded():
+    """SCIP's concurrent solve (2 threads) proves the cartpole's stored optimum to 1e-6; the
+    default record carries no `threads` key (stored plans unchanged).
+
+    Catches: the option not reaching SCIP (no record), a concurrent solve that returns a
+    different point, bad values accepted.
+    """
+    system, task = systems.get("cartpole_softwalls", delta=0.5)
+    plan = plan_miqpcc(system, task, time_limit=60, threads=2)
+    assert plan.status == "optimal" and plan.settings["threads"] == 2
+    assert abs(plan.objective - load_plan(STORED).objective) <= 1e-6 * plan.objective
+    assert "threads" not in load_plan(STORED).settings
+    with pytest.raises(ValueError, match="threads: expected a positive integer"):
+        MIQPSettings(threads=0)
+    with pytest.raises(TypeError, match="threads: expected a positive integer"):
+        MIQPSettings(threads=1.5)

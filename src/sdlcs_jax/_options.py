@@ -38,9 +38,10 @@ Feedback = Literal["none", "lqr"]
 FEEDBACK_MODES: tuple[Feedback, ...] = get_args(Feedback)
 
 #: The MIQP planner's first point: "solver" (a short first solve of the MIP solver, the
-#: default) or "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
-#: single mode flips; `planners/miqp/_first_point.py`).
-FirstPoint = Literal["solver", "erm"]
+#: default), "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
+#: single mode flips) or "nominal" (the same from the noise-free NLP's modes, ERM's where
+#: those are infeasible); `planners/miqp/_first_point.py`.
+FirstPoint = Literal["solver", "erm", "nominal"]
 FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
 
 #: The reading of Sigma_y (a task setting): see `sdlcs_jax.planners.sigma_y`.

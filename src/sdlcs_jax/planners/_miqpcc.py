@@ -55,12 +55,14 @@ class MIQPSettings(eqx.Module):
             False: one solve.
         warm_start_time: seconds of the first solve.
         first_point: where the first incumbent of `warm_start=True` comes from: "solver"
-            (default: the first solve above) or "erm" (no MIP solver: the contact modes of
+            (default: the first solve above), "erm" (no MIP solver: the contact modes of
             the ERM NLP, the convex QP with those modes fixed and a local search over single
-            mode flips for at most `first_point_time` seconds; the solver's first solve where
-            that finds no feasible point). Same optimum, found sooner on the dual
-            manipulators (docs/planner.md).
-        first_point_time: seconds of the "erm" local search.
+            mode flips guided by that QP's multipliers, until a single-flip local optimum or
+            `first_point_time` seconds; the solver's first solve where that finds no
+            feasible point) or "nominal" (the same, seeded by the noise-free NLP's modes,
+            ERM's where those are infeasible). Same optimum, found sooner on the box and the
+            dual manipulators (docs/planner.md).
+        first_point_time: the most seconds of the local search of "erm" / "nominal".
         conflict_cuts: add the conflict inequalities $\ell_a + \ell_b \le 1$ of the mode
             pairs whose LP relaxation is infeasible with both fixed (SCIP only;
             `planners/miqp/_conflicts.py`). Valid: the same optimum.
@@ -76,6 +78,10 @@ class MIQPSettings(eqx.Module):
             (`sdlcs_jax.RiskAllocation`); None (default) is the paper's uniform Boole split.
             A plan made with any other allocation records it (`Plan.risk_allocation`).
         options: passed to `cvxpy.Problem.solve` (e.g. `{"scip_params": {...}}`).
+        threads: SCIP's threads: 1 (default) runs `optimize`; 2 or more run SCIP's
+            concurrent solve (`solveConcurrent`: that many differently set SCIP solvers race
+            on copies of the problem and the first to finish wins; the other solvers ignore
+            it). Same optimum where both are proven (docs/planner.md measures the time).
         progress: called while SCIP solves with a `miqp.Progress` (elapsed seconds of the
             current solve, incumbent cost, dual bound, gap) at each new incumbent and about
             every half second; None: nothing (the other solvers ignore it).
@@ -97,8 +103,13 @@ class MIQPSettings(eqx.Module):
     allocation: RiskAllocation | None = None
     options: dict[str, Any] = eqx.field(default_factory=dict, converter=dict)
     progress: Callable[[Any], None] | None = None
+    threads: int = 1
 
     def __check_init__(self):
+        if isinstance(self.threads, bool) or not isinstance(self.threads, (int, np.integer)):
+            raise TypeError(f"threads: expected a positive integer, got {self.threads!r}")
+        if self.threads < 1:
+            raise ValueError(f"threads: expected a positive integer, got {self.threads!r}")
         check_choice("contact", self.contact, CONTACT_FORMS)
         check_choice("first_point", self.first_point, FIRST_POINTS)
         if not self.first_point_time >= 0:

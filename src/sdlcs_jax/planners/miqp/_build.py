@@ -36,6 +36,9 @@ class Handles:
     z: cp.Variable | cp.Parameter  # (N, nc) boolean, True = contact (a Parameter if fixed)
     y: cp.Expression  # (N, nc), row k is ybar_{k+1}
     coef: Coefficients
+    #: the three rows that hold z: $\lambda \le M_\lambda z$, the lower and the upper bound
+    #: of $\bar y$ (their multipliers give the cost's gradient in z, `_first_point`)
+    mode_rows: tuple[cp.Constraint, ...] = ()
 
 
 def _quadratic(v: cp.Expression, M: np.ndarray) -> tuple[cp.Expression, list]:
@@ -82,15 +85,18 @@ def build(
         z = cp.Parameter((N, nc), name="z", value=np.asarray(modes, dtype=np.float64))
     y = x[:-1] @ m["D"].T + u @ m["E"].T + lam @ m["F"].T + np.broadcast_to(m["h"], (N, nc))
     lambda_u = np.broadcast_to(np.asarray(task.lambda_u, dtype=np.float64), (N, nc))
-    cons = [
+    mode_rows = (
+        lam <= cp.multiply(coef.lam_big, z),
+        y >= cp.multiply(coef.contact_lo, z) + cp.multiply(coef.free_lo, 1 - z),
+        y <= cp.multiply(coef.contact_hi, z) + cp.multiply(coef.y_big, 1 - z),
+    )
+    cons = [  # this order is the order of SCIP's rows (and so its search): keep it
         x[0] == np.asarray(task.x0, dtype=np.float64),
         x[1:]
         == x[:-1] @ m["A"].T + u @ m["B"].T + lam @ m["C"].T + np.broadcast_to(m["g"], (N, nx)),
         lam >= 0,
         lam <= lambda_u,
-        lam <= cp.multiply(coef.lam_big, z),
-        y >= cp.multiply(coef.contact_lo, z) + cp.multiply(coef.free_lo, 1 - z),
-        y <= cp.multiply(coef.contact_hi, z) + cp.multiply(coef.y_big, 1 - z),
+        *mode_rows,
     ]
     for l in range(coef.G.shape[0]):
         steps = np.flatnonzero(coef.active[l])
@@ -109,4 +115,4 @@ def build(
     cost_x, extra_x = _quadratic(x[:-1], np.asarray(task.Q, dtype=np.float64))
     cost_u, extra_u = _quadratic(u, np.asarray(task.R, dtype=np.float64))
     problem = cp.Problem(cp.Minimize(cost_x + cost_u), cons + extra_x + extra_u)
-    return problem, Handles(x=x, u=u, lam=lam, z=z, y=y, coef=coef)
+    return problem, Handles(x=x, u=u, lam=lam, z=z, y=y, coef=coef, mode_rows=mode_rows)

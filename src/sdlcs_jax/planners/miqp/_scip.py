@@ -195,6 +195,7 @@ def solve_scip(
     progress_every: float = 0.5,
     restrict: tuple[cp.Variable, np.ndarray] | None = None,
     cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
+    threads: int = 1,
 ) -> ScipRun:
     r"""Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
 
@@ -218,6 +219,10 @@ def solve_scip(
         cuts: `(variable, pairs)`: for a boolean matrix variable, each pair
             `((k, i, v), (l, j, w))` adds $\ell_{ki} + \ell_{lj} \le 1$ with the literal
             $\ell = z$ for value 1 and $1 - z$ for value 0 (`_conflicts`).
+        threads: 1 runs `optimize`; more runs `solveConcurrent` with that many threads
+            (SCIP's concurrent solvers race on copies of the problem with different settings
+            and seeds, the first to finish wins; the start goes to every one). The event
+            handler then sees the main model's events only (the start, the final point).
 
     Returns:
         A `ScipRun`; the variables hold the best point where `has_point`.
@@ -284,7 +289,11 @@ def solve_scip(
 
     recorder = _event_handler(progress, progress_every)
     model.includeEventhdlr(recorder, "sdlcs_progress", "incumbents, bounds and progress")
-    model.optimize()
+    if threads > 1:
+        model.setParams({"parallel/maxnthreads": threads, "parallel/minnthreads": threads})
+        model.solveConcurrent()
+    else:
+        model.optimize()
     has_point = model.getNSols() > 0
     start_accepted = None
     if start:

@@ -164,6 +164,7 @@ def solve(
     options: dict[str, Any] | None = None,
     progress: Callable[[Progress], None] | None = None,
     cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
+    threads: int = 1,
 ) -> SolveInfo:
     """Solve a built problem with `solver`; map the outcome to a plan status.
 
@@ -181,6 +182,7 @@ def solve(
         progress: SCIP only: called with a `Progress` (elapsed, incumbent, bound, gap) at each
             new incumbent and about every half second (the other solvers ignore it).
         cuts: SCIP only: conflict inequalities on the modes (`solve_scip`).
+        threads: SCIP only: more than 1 runs SCIP's concurrent solve (`solve_scip`).
 
     Returns:
         A `SolveInfo`; `has_point` says whether the variables hold the solver's point.
@@ -196,6 +198,7 @@ def solve(
             options=options,
             progress=progress,
             cuts=cuts,
+            threads=threads,
         )
         status, gap, nodes, _, dual = _scip_status(run.model)
         return SolveInfo(

@@ -141,6 +141,7 @@ def _run(
         options=s.options,
         progress=s.progress,
         cuts=cuts,
+        threads=s.threads if p.solver == "SCIP" else 1,
     )
     gap = info.gap if np.isfinite(info.gap) else None
     stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
@@ -228,18 +229,23 @@ def solve_miqp(
     if isinstance(settings.warm_start, Plan):
         incumbent = _incumbent_from_plan(system, task, coef, settings.warm_start)
         used_plan = incumbent is not None
-    elif settings.warm_start and settings.first_point == "erm":
+    elif settings.warm_start and settings.first_point != "solver":
+        report = settings.progress
+
+        def report_point(seconds: float, cost: float) -> None:
+            if report is not None:
+                report(Progress(seconds, cost, -np.inf, np.inf))
+
         incumbent, first_record = first_point(
             system,
             task,
             coef,
             budget=settings.first_point_time,
             solver=settings.polish or "CLARABEL",
+            strategy=settings.first_point,
+            on_point=report_point,
         )
         first_record["time_from_start"] = time.perf_counter() - t_start
-        if incumbent is not None and settings.progress is not None:
-            cost = incumbent.objective
-            settings.progress(Progress(first_record["time"], cost, -np.inf, np.inf))
     if settings.warm_start is True and incumbent is None and not used_plan:
         first = settings.warm_start_time
         if settings.time_limit is not None:
@@ -285,6 +291,8 @@ def solve_miqp(
     )
     if settings.conflict_cuts:  # only where the option is taken: default records unchanged
         record["conflict_cuts"] = True
+    if settings.threads != 1:
+        record["threads"] = int(settings.threads)
     if first_record is not None:  # only where the option is taken: default records unchanged
         record["first_point"] = settings.first_point
         record["first_point_time"] = float(settings.first_point_time)

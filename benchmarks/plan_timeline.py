@@ -3,16 +3,22 @@ proof, per paper problem, for the first-point strategies of the MIQPCC planner, 
 solved independently (no chaining), every strategy in the same run.
 
 Adds the key "timeline" to benchmarks/results/plan_time.json (the other keys, the grid of
-`plan_time.py`, are kept). Usage:
+`plan_time.py`, are kept; `--quick` writes "timeline_quick"). Usage:
 
     python benchmarks/plan_timeline.py [--time-limit 60] [--systems NAME ...]
-                                       [--strategies solver erm cplex] [--quick]
+                                       [--strategies solver erm nominal ...] [--quick]
+    python benchmarks/plan_timeline.py --table [--quick]   # the markdown table of a run
 
-`--quick`: the cartpole at Delta = 0.5 with a 10 s limit (a smoke test). Times are wall
-seconds from the call of `plan_miqpcc` (pre-check, tightening LPs, the ERM NLP and the QPs of
-"erm", every SCIP stage, polish); incumbents are reported by SCIP's event handler at once,
-the dual bound at most every 0.5 s. SCIP is single-threaded; the machine is shared (its load
-average is recorded at the start and the end): compare strategies within one run only.
+`--quick`: the first paper Delta of each system with a 10 s limit (for development). Times
+are wall seconds from the call of `plan_miqpcc` (pre-check, tightening LPs, the NLP and QPs
+of "erm"/"nominal", every SCIP stage, polish); JAX's per-process compilation of each
+system's sensitivities is done before the clock starts (a first plan in a fresh process
+pays it once, 1-3 s). Incumbents are reported at once (SCIP's event handler, each
+improvement of the local search), the dual bound at most every 0.5 s (not at all inside a
+concurrent solve: there only the proof's time counts). The strategies of one problem run
+one after another in a rotated order (each problem starts with the next strategy), so that
+slow phases of the shared machine's load do not fall on one strategy; the load average is
+recorded at every run. Compare strategies within one run only.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import numpy as np
 import pyscipopt
 from _machine import machine
 
-from sdlcs_jax import PlanningError, systems
+from sdlcs_jax import PlanningError, load_plan, systems
 from sdlcs_jax.planners import plan_miqpcc
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,10 +43,15 @@ ROOT = Path(__file__).resolve().parents[1]
 STRATEGIES = {
     "solver": dict(first_point="solver"),  # the default: SCIP's own 0.25 s first solve
     "erm": dict(first_point="erm"),
+    "nominal": dict(first_point="nominal"),
+    "nominal_t2": dict(first_point="nominal", threads=2),  # SCIP's concurrent solve
+    "conflict": dict(conflict_cuts=True),  # the default's first point, with the inequalities
+    "nominal_conflict": dict(first_point="nominal", conflict_cuts=True),
     # the CPLEX Community Edition through cvxpy (pip install cplex), default settings
     # otherwise; no progress reports, so only the final point is timed (`history`: False)
     "cplex": dict(solver="CPLEX"),
 }
+DEFAULT_STRATEGIES = ["solver", "erm", "nominal", "nominal_t2", "conflict"]
 
 
 def run(name: str, delta: float, strategy: str, limit: float) -> dict:
@@ -56,7 +67,12 @@ def run(name: str, delta: float, strategy: str, limit: float) -> dict:
         if np.isfinite(p.bound) and (not bounds or p.bound > bounds[-1][1]):
             bounds.append((now, float(p.bound)))
 
-    row: dict = {"system": name, "delta": delta, "strategy": strategy}
+    row: dict = {
+        "system": name,
+        "delta": delta,
+        "strategy": strategy,
+        "load_average": list(os.getloadavg()),
+    }
     try:
         plan = plan_miqpcc(
             system, task, time_limit=limit, progress=progress, **STRATEGIES[strategy]
@@ -84,7 +100,8 @@ def run(name: str, delta: float, strategy: str, limit: float) -> dict:
     incumbents.append((wall, plan.objective))  # the polished point returned
     print(
         f"{name:20s} Delta={delta:<6g} {strategy:7s} {plan.status:10s} J={plan.objective:.6g} "
-        f"gap={plan.gap:.1e} wall={wall:6.2f}s first={incumbents[0][0]:.2f}s",
+        f"gap={plan.gap:.1e} wall={wall:6.2f}s first={incumbents[0][0]:.2f}s "
+        f"load={row['load_average'][0]:.1f}",
         flush=True,
     )
     return row
@@ -103,15 +120,29 @@ def _gap_at(row: dict, t: float) -> float | None:
     return float(abs(best - max(bound, 0.0)) / best)
 
 
+def _stored(name: str, delta: float) -> tuple[float, bool] | None:
+    """The stored paper plan's objective and whether it is proven (verify/plans)."""
+    path = ROOT / f"verify/plans/{name}_miqpcc_d{delta:g}.json"
+    if not path.exists():
+        return None
+    plan = load_plan(path)
+    return float(plan.objective), plan.status == "optimal"
+
+
 def summarise(rows: list[dict]) -> None:
-    """Add the times to each row, against the best objective of that problem in this run
-    ("reference": proven where some run proved it)."""
+    """Add the times to each row, against the best objective of that problem in this run or
+    in its stored plan ("reference"; proven where some run or the stored plan proved it)."""
     for key in {(r["system"], r["delta"]) for r in rows}:
         group = [r for r in rows if (r["system"], r["delta"]) == key and "objective" in r]
         if not group:
             continue
         proven = [r["objective"] for r in group if r["status"] == "optimal"]
         reference = min(proven) if proven else min(r["objective"] for r in group)
+        stored = _stored(*key)  # the stored paper plan: proven, or the best known (box)
+        if stored is not None and stored[0] < reference:
+            reference = stored[0]
+        if stored is not None and stored[1]:
+            proven.append(stored[0])
         for r in group:
             r["reference"] = reference
             r["reference_proven"] = bool(proven)
@@ -133,28 +164,87 @@ def summarise(rows: list[dict]) -> None:
             r["gap_at_end"] = _gap_at(r, r["wall_time"])
 
 
+def table(timeline: dict) -> str:
+    """The markdown table of a run: per problem and strategy, the first incumbent, the time
+    to within 1 %, to the proof, the gap at 10 s and at the end."""
+    strategies = list(timeline["strategies"])
+
+    def cell(r: dict | None, key: str, fmt: str) -> str:
+        if r is None or r.get(key) is None:
+            return "-"
+        return format(r[key], fmt)
+
+    head = "| system | Delta | best (proven) | " + " | ".join(
+        f"{k} [s]" for k in ("first incumbent", "within 1 %", "proof")
+    )
+    lines = [
+        head + " | gap at 10 s | gap at end |",
+        "|---|---|---|---|---|---|---|---|",
+        "",
+    ]
+    lines[2] = "(each cell: " + " / ".join(strategies) + ")"
+    lines = lines[:2]
+    keys = sorted(
+        {(r["system"], r["delta"]) for r in timeline["runs"]}, key=lambda k: (k[0], -k[1])
+    )
+    for name, delta in keys:
+        rows = {
+            r["strategy"]: r for r in timeline["runs"] if (r["system"], r["delta"]) == (name, delta)
+        }
+        any_row = next(iter(rows.values()))
+        ref = f"{any_row.get('reference', float('nan')):.6g}" + (
+            " yes" if any_row.get("reference_proven") else " no"
+        )
+        cols = []
+        for key, fmt in (
+            ("time_first_incumbent", ".1f"),
+            ("time_within_1pct", ".1f"),
+            ("time_proof", ".1f"),
+        ):
+            cols.append(" / ".join(cell(rows.get(s), key, fmt) for s in strategies))
+        for key in ("gap_at_10s", "gap_at_end"):
+            cols.append(
+                " / ".join(
+                    "-" if rows.get(s, {}).get(key) is None else f"{100 * rows[s][key]:.1f} %"
+                    for s in strategies
+                )
+            )
+        lines.append(f"| {name} | {delta:g} | {ref} | " + " | ".join(cols) + " |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--time-limit", type=float, default=60.0)
     parser.add_argument("--systems", nargs="*", default=None)
     parser.add_argument(
-        "--strategies", nargs="*", default=["solver", "erm"], choices=list(STRATEGIES)
+        "--strategies", nargs="*", default=DEFAULT_STRATEGIES, choices=list(STRATEGIES)
     )
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--table", action="store_true", help="print the table of the last run")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/plan_time.json")
     args = parser.parse_args(argv)
-    problems = [
-        (name, delta)
-        for name in (args.systems or systems.names())
-        for delta in systems.benchmark(name).paper_deltas
-    ]
+    key = "timeline_quick" if args.quick else "timeline"
+    if args.table:
+        print(table(json.loads(args.out.read_text())[key]))
+        return 0
+    names = args.systems or systems.names()
+    problems = [(name, delta) for name in names for delta in systems.benchmark(name).paper_deltas]
     limit = args.time_limit
     if args.quick:
-        problems, limit = [("cartpole_softwalls", 0.5)], 10.0
-    systems.get("cartpole_softwalls")[0].sensitivities()  # JAX compiles once per process
+        problems = [(name, systems.benchmark(name).paper_deltas[0]) for name in names]
+        limit = 10.0
+    for name in names:  # JAX compiles each system's sensitivities once per process
+        systems.get(name)[0].sensitivities()
     host = machine(cvxpy=cp.__version__, pyscipopt=pyscipopt.__version__)  # load at start
     start = time.perf_counter()
-    rows = [run(n, d, s, limit) for n, d in problems for s in args.strategies]
+    rows = []
+    for n, (name, delta) in enumerate(problems):
+        order = (
+            args.strategies[n % len(args.strategies) :]
+            + args.strategies[: n % len(args.strategies)]
+        )
+        rows += [run(name, delta, s, limit) for s in order]
     summarise(rows)
     timeline = {
         "machine": host,
@@ -162,19 +252,23 @@ def main(argv=None) -> int:
         "time_limit": limit,
         "strategies": {k: STRATEGIES[k] for k in args.strategies},
         "notes": {
-            "times": "wall seconds from the call of plan_miqpcc, everything included",
+            "times": "wall seconds from the call of plan_miqpcc, everything included but "
+            "JAX's per-process compilation of the system's sensitivities",
             "time_within_1pct": "first incumbent with cost <= 1.01 * reference",
             "time_gap_1pct": "first time (best incumbent - best bound) / incumbent <= 0.01",
-            "reference": "best objective of the problem in this run (proven where noted)",
+            "reference": "best objective of the problem in this run or its stored plan "
+            "(verify/plans; proven where noted)",
+            "order": "strategies rotated per problem; load_average per run",
         },
         "targets": "proven (gap <= 1e-4) within 10 s; within 1 % of the optimum within 2 s",
         "runs": rows,
         "total_time": time.perf_counter() - start,
     }
     result = json.loads(args.out.read_text()) if args.out.exists() else {}
-    result["timeline"] = timeline
+    result[key] = timeline
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(table(timeline))
     print(f"wrote {args.out} ({timeline['total_time']:.0f} s)")
     return 0
 

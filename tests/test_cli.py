@@ -291,6 +291,8 @@ def test_plan_unknown_system(capsys, tmp_path):
         (["--mip-gap", "1"], "--mip-gap", "expected a relative gap in [0, 1), got 1"),
         (["--horizon", "1000000"], "--horizon", "expected a positive integer at most 100000"),
         (["--lambda-u", "1", "-2"], "--lambda-u", "expected a positive number, got -2"),
+        (["--threads", "0"], "--threads", "expected a positive integer, got 0"),
+        (["--first-point", "lp"], "--first-point", "invalid choice: 'lp'"),
     ],
 )
 def test_plan_bad_option_exit_2_one_line(capsys, tmp_path, extra, option, message):
@@ -372,6 +374,16 @@ def test_plan_sigma_x_modes(tmp_path, capsys):
     assert main([*nominal, "--sigma-x", "modes", "-o", str(tmp_path / "n.json")]) == 2
     assert "the nominal plan is noise-free" in capsys.readouterr().err
     assert not (tmp_path / "n.json").exists()
+
+
+def test_plan_first_point_and_threads_reach_the_planner(tmp_path, capsys):
+    """Catches: the options parsed but not passed on (the plan's record lacks them)."""
+    out = tmp_path / "f.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--first-point", "nominal"]
+    assert main([*argv, "--threads", "2", "--quiet", "-o", str(out)]) == 0
+    settings = load_plan(out).settings
+    assert settings["first_point"] == "nominal" and settings["threads"] == 2
+    assert settings["first_point_record"]["seed"] in ("nominal", "erm")
 
 
 def test_plan_quiet_prints_nothing(capsys, tmp_path):

@@ -10,6 +10,7 @@ from .._options import (
     EVENTS,
     FAMILYWISE,
     FEEDBACK_MODES,
+    FIRST_POINTS,
     METHODS,
     SIGMA_X_MODES,
     SIGMA_Y_MODES,
@@ -140,6 +141,21 @@ def parser() -> argparse.ArgumentParser:
         help="none: the paper's open-loop inputs; lqr: a policy, inputs planned with TV-LQR "
         "gains along the plan's modes (closed-loop covariance, input chance constraints; "
         "miqpcc; docs/feedback.md)",
+    )
+    pl.add_argument(
+        "--first-point",
+        choices=FIRST_POINTS,
+        default="solver",
+        help="the MIQP's first incumbent: SCIP's own short solve (default), or the modes of "
+        "the ERM / noise-free NLP improved by a local search over mode flips, no MIP solver "
+        "(miqpcc, nominal; docs/planner.md)",
+    )
+    pl.add_argument(
+        "--threads",
+        type=integer_arg("a positive integer", 1, 64),
+        default=1,
+        help="SCIP threads: 1 (default), or N > 1 for SCIP's concurrent solve (N solvers race; "
+        "miqpcc, nominal)",
     )
     pl.add_argument("--u-bound", type=positive_arg, default=None, help="override the input bound")
     pl.add_argument(

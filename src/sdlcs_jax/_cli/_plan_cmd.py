@@ -49,6 +49,8 @@ def cmd_plan(args) -> int:
             contact=args.contact,
             sigma_x=args.sigma_x,
             feedback=args.feedback,
+            first_point=args.first_point,
+            threads=args.threads,
             verbose=args.verbose,
             **_plan_progress(args),
         )

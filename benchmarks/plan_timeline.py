@@ -238,15 +238,30 @@ def main(argv=None) -> int:
         systems.get(name)[0].sensitivities()
     host = machine(cvxpy=cp.__version__, pyscipopt=pyscipopt.__version__)  # load at start
     start = time.perf_counter()
-    rows = []
+    rows: list[dict] = []
+
+    def save(complete: bool) -> dict:  # after every problem: a crash keeps what ran
+        summarise(rows)
+        timeline = _timeline(args, host, limit, rows, time.perf_counter() - start)
+        timeline["complete"] = complete
+        result = json.loads(args.out.read_text()) if args.out.exists() else {}
+        result[key] = timeline
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=1) + "\n")
+        return timeline
+
     for n, (name, delta) in enumerate(problems):
-        order = (
-            args.strategies[n % len(args.strategies) :]
-            + args.strategies[: n % len(args.strategies)]
-        )
-        rows += [run(name, delta, s, limit) for s in order]
-    summarise(rows)
-    timeline = {
+        k = n % len(args.strategies)
+        rows += [run(name, delta, s, limit) for s in args.strategies[k:] + args.strategies[:k]]
+        save(complete=False)
+    timeline = save(complete=True)
+    print(table(timeline))
+    print(f"wrote {args.out} ({timeline['total_time']:.0f} s)")
+    return 0
+
+
+def _timeline(args, host: dict, limit: float, rows: list[dict], seconds: float) -> dict:
+    return {
         "machine": host,
         "load_average_at_end": list(os.getloadavg()),
         "time_limit": limit,
@@ -262,15 +277,8 @@ def main(argv=None) -> int:
         },
         "targets": "proven (gap <= 1e-4) within 10 s; within 1 % of the optimum within 2 s",
         "runs": rows,
-        "total_time": time.perf_counter() - start,
+        "total_time": seconds,
     }
-    result = json.loads(args.out.read_text()) if args.out.exists() else {}
-    result[key] = timeline
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=1) + "\n")
-    print(table(timeline))
-    print(f"wrote {args.out} ({timeline['total_time']:.0f} s)")
-    return 0
 
 
 if __name__ == "__main__":

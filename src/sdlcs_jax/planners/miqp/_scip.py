@@ -221,8 +221,8 @@ def solve_scip(
             $\ell = z$ for value 1 and $1 - z$ for value 0 (`_conflicts`).
         threads: 1 runs `optimize`; more runs `solveConcurrent` with that many threads
             (SCIP's concurrent solvers race on copies of the problem with different settings
-            and seeds, the first to finish wins; the start goes to every one). The event
-            handler then sees the main model's events only (the start, the final point).
+            and seeds, the first to finish wins; the start goes to every one). No event
+            handler then: no progress, no history of incumbents and bounds.
 
     Returns:
         A `ScipRun`; the variables hold the best point where `has_point`.
@@ -288,12 +288,14 @@ def solve_scip(
         model.addSol(sol)
 
     recorder = _event_handler(progress, progress_every)
-    model.includeEventhdlr(recorder, "sdlcs_progress", "incumbents, bounds and progress")
-    if threads > 1:
+    if threads == 1:
+        model.includeEventhdlr(recorder, "sdlcs_progress", "incumbents, bounds and progress")
+        model.optimize()
+    else:
+        # no Python event handler in a concurrent solve: SCIP's solver threads would call
+        # back into Python (a process running threads=2 with it died twice of a segfault)
         model.setParams({"parallel/maxnthreads": threads, "parallel/minnthreads": threads})
         model.solveConcurrent()
-    else:
-        model.optimize()
     has_point = model.getNSols() > 0
     start_accepted = None
     if start:

@@ -44,9 +44,10 @@ FeedbackForces = Literal["lambda_u", "planned"]
 FEEDBACK_FORCES: tuple[FeedbackForces, ...] = get_args(FeedbackForces)
 
 #: The MIQP planner's first point: "solver" (a short first solve of the MIP solver, the
-#: default) or "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
-#: single mode flips; `planners/miqp/_first_point.py`).
-FirstPoint = Literal["solver", "erm"]
+#: default), "erm" (the modes of the ERM NLP, the QP of those modes and a local search over
+#: single mode flips) or "nominal" (the same from the noise-free NLP's modes, ERM's where
+#: those are infeasible); `planners/miqp/_first_point.py`.
+FirstPoint = Literal["solver", "erm", "nominal"]
 FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
 
 #: How `certify` re-plans under calibrated back-offs: "miqp" (a time-limited MIQP started

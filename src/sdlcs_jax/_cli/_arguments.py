@@ -144,6 +144,21 @@ def parser() -> argparse.ArgumentParser:
         "gains along the plan's modes (closed-loop covariance, input chance constraints; "
         "miqpcc; docs/feedback.md)",
     )
+    pl.add_argument(
+        "--first-point",
+        choices=FIRST_POINTS,
+        default="solver",
+        help="the MIQP's first incumbent: SCIP's own short solve (default), or the modes of "
+        "the ERM / noise-free NLP improved by a local search over mode flips, no MIP solver "
+        "(miqpcc, nominal; docs/planner.md)",
+    )
+    pl.add_argument(
+        "--threads",
+        type=integer_arg("a positive integer", 1, 64),
+        default=1,
+        help="SCIP threads: 1 (default), or N > 1 for SCIP's concurrent solve (N solvers race; "
+        "miqpcc, nominal)",
+    )
     pl.add_argument("--u-bound", type=positive_arg, default=None, help="override the input bound")
     pl.add_argument(
         "--lambda-u",

@@ -195,6 +195,7 @@ def solve_scip(
     progress_every: float = 0.5,
     restrict: tuple[cp.Variable, np.ndarray] | None = None,
     cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
+    threads: int = 1,
 ) -> ScipRun:
     r"""Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
 
@@ -218,6 +219,10 @@ def solve_scip(
         cuts: `(variable, pairs)`: for a boolean matrix variable, each pair
             `((k, i, v), (l, j, w))` adds $\ell_{ki} + \ell_{lj} \le 1$ with the literal
             $\ell = z$ for value 1 and $1 - z$ for value 0 (`_conflicts`).
+        threads: 1 runs `optimize`; more runs `solveConcurrent` with that many threads
+            (SCIP's concurrent solvers race on copies of the problem with different settings
+            and seeds, the first to finish wins; the start goes to every one). No event
+            handler then: no progress, no history of incumbents and bounds.
 
     Returns:
         A `ScipRun`; the variables hold the best point where `has_point`.
@@ -283,8 +288,14 @@ def solve_scip(
         model.addSol(sol)
 
     recorder = _event_handler(progress, progress_every)
-    model.includeEventhdlr(recorder, "sdlcs_progress", "incumbents, bounds and progress")
-    model.optimize()
+    if threads == 1:
+        model.includeEventhdlr(recorder, "sdlcs_progress", "incumbents, bounds and progress")
+        model.optimize()
+    else:
+        # no Python event handler in a concurrent solve: SCIP's solver threads would call
+        # back into Python (a process running threads=2 with it died twice of a segfault)
+        model.setParams({"parallel/maxnthreads": threads, "parallel/minnthreads": threads})
+        model.solveConcurrent()
     has_point = model.getNSols() > 0
     start_accepted = None
     if start:

@@ -146,6 +146,7 @@ def feedback_ratio(plan, samples: int, repeats: int = 7) -> dict:
             cpu[label].append(samples / (time.process_time() - c))
     med = {k: float(np.median(v)) for k, v in rates.items()}
     med_cpu = {k: float(np.median(v)) for k, v in cpu.items()}
+    pairs = [f / o for f, o in zip(rates["feedback"], rates["open_loop"], strict=True)]
     return {
         "samples": samples,
         "repeats": repeats,
@@ -154,7 +155,8 @@ def feedback_ratio(plan, samples: int, repeats: int = 7) -> dict:
         "median_open_loop": med["open_loop"],
         "median_feedback": med["feedback"],
         "ratio": med["feedback"] / med["open_loop"],
-        "pair_ratios": [f / o for f, o in zip(rates["feedback"], rates["open_loop"], strict=True)],
+        "pair_ratios": pairs,
+        "pair_ratio_median": float(np.median(pairs)),
         "open_loop_per_cpu_s": cpu["open_loop"],
         "feedback_per_cpu_s": cpu["feedback"],
         "ratio_cpu": med_cpu["feedback"] / med_cpu["open_loop"],
@@ -173,6 +175,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--feedback-only", action="store_true")
+    ap.add_argument(
+        "--repeats", type=int, default=7, help="alternated open-loop/feedback pairs (default 7)"
+    )
     default_out = ROOT / "benchmarks" / "results" / "rollout_throughput.json"
     ap.add_argument("--out", default=str(default_out))
     args = ap.parse_args()
@@ -194,11 +199,12 @@ def main() -> None:
         results["feedback"] = {}
         for name in systems.names():
             plan, source = benchmark_plan(name)
-            rec = feedback_ratio(plan, fb_samples) | {"plan": source}
+            rec = feedback_ratio(plan, fb_samples, args.repeats) | {"plan": source}
             results["feedback"][name] = rec
             print(
                 f"{name:22s} feedback / open-loop = {rec['ratio']:.2f} "
-                f"(per CPU second {rec['ratio_cpu']:.2f})"
+                f"(per CPU second {rec['ratio_cpu']:.2f}, "
+                f"median pair {rec['pair_ratio_median']:.2f})"
             )
         suffix = "_quick" if args.quick else ""
         out = Path(args.out).with_name(f"rollout_throughput_feedback{suffix}.json")

@@ -13,13 +13,18 @@ from sdlcs_jax.planners.miqp._precheck import precheck
 STORED = "verify/plans/cartpole_softwalls_miqpcc_d0.5.json"  # proven optimal (gap <= 1e-5)
 
 
-@pytest.fixture(scope="module")
-def cartpole():
-    system, task = systems.get("cartpole_softwalls", delta=0.5)
+def tightened(name: str, delta: float):
+    """A benchmark's system, task and its pre-checked, tightened MIQP coefficients."""
+    system, task = systems.get(name, delta=delta)
     coef = coefficients(system, task)
     coef = coef.replace(forced=precheck(system, task, coef=coef).forced)
     coef, _ = tighten(system, task, coef)
     return system, task, coef
+
+
+@pytest.fixture(scope="module")
+def cartpole():
+    return tightened("cartpole_softwalls", 0.5)
 
 
 def test_first_point_is_feasible_and_near_the_optimum(cartpole):
@@ -91,11 +96,7 @@ BOX = "verify/plans/sliding_box_miqpcc_d0.5.json"  # best known (gap 2 %)
 
 @pytest.fixture(scope="module")
 def box():
-    system, task = systems.get("sliding_box", delta=0.5)
-    coef = coefficients(system, task)
-    coef = coef.replace(forced=precheck(system, task, coef=coef).forced)
-    coef, _ = tighten(system, task, coef)
-    return system, task, coef
+    return tightened("sliding_box", 0.5)
 
 
 def test_mode_qp_gradient_bounds_every_flip_and_is_the_derivative(box):

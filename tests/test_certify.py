@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import equinox as eqx
 import numpy as np
 import pytest
 from scipy.stats import norm
@@ -265,11 +266,13 @@ def test_cli_plan_certify_writes_only_a_certified_plan(result, tmp_path, monkeyp
     monkeypatch.setattr(certify_module, "certify", lambda *a, **k: seen.update(k) or result)
     assert main(base) == 0
     assert sj.load_plan(out).certificate == result.certificate
-    assert (seen["replan"], seen["first_point"], seen["feedback"]) == ("modes", "solver", "none")
-    # the loop's options reach certify (--feedback was once ignored under --certify)
-    options = ["--feedback", "lqr", "--replan", "miqp", "--certify-first-point", "erm"]
+    loop = ("replan", "first_point", "feedback", "threads")
+    assert tuple(seen[k] for k in loop) == ("modes", "solver", "none", 1)
+    # the loop's options reach certify (--feedback, --first-point and --threads were once
+    # ignored under --certify)
+    options = ["--feedback", "lqr", "--replan", "miqp", "--first-point", "erm", "--threads", "2"]
     assert main([*base, *options]) == 0
-    assert (seen["replan"], seen["first_point"], seen["feedback"]) == ("miqp", "erm", "lqr")
+    assert tuple(seen[k] for k in loop) == ("miqp", "erm", "lqr", 2)
 
 
 FEEDBACK_Q = np.diag([1e3, 10.0])  # the closed loop's terminal std 0.019 (open loop 0.031)
@@ -358,5 +361,13 @@ def test_mode_fixed_replan_matches_the_miqp(result):
     assert 0.8 * DELTA <= exact_probability(r.plan) <= DELTA
     with pytest.raises(ValueError, match="uniform: expected the paper's MIQPCC plan"):
         sj.certify(SYSTEM, TASK, **SETTINGS, uniform=result.plan)
+    # a paper's plan of another problem (the same system, delta and horizon; another start or
+    # initial spread) is refused too: the calibration would sample it, the re-plans another task
+    for other in (
+        eqx.tree_at(lambda t: t.x0, TASK, TASK.x0 + 0.01),
+        eqx.tree_at(lambda t: t.Sigma0, TASK, TASK.Sigma0 * 1.5),
+    ):
+        with pytest.raises(ValueError, match="uniform: expected the paper's MIQPCC plan"):
+            sj.certify(SYSTEM, other, **SETTINGS, uniform=result.uniform)
     with pytest.raises(ValueError, match="replan: expected one of"):
         sj.certify(SYSTEM, TASK, **SETTINGS, replan="qp")

@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 
 from ._allocation import RiskAllocation
-from ._lcs import SDLCS
+from ._lcs import SDLCS, model_digest
 from ._options import Contact
 from ._plan import Plan
 from ._task import Task
@@ -178,6 +178,22 @@ def mode_fixed_plan(
     return plan.replace(risk_allocation=allocation)
 
 
+def problem_digest(system: SDLCS, task: Task) -> tuple:
+    """What a plan's problem is, by value: the model's computation and parameters, the noise,
+    and every number of the task (start, cost, bounds, constraints, band, big-M, lambda_u)."""
+    from ._runner import array_digest
+
+    G, b, _, active = task.constraint_arrays()
+    arrays = (system.W, system.V, task.x0, task.Sigma0, task.Q, task.R, task.u_min, task.u_max)
+    return (
+        model_digest(system),
+        system.param_items,
+        system.std_items,
+        array_digest(*arrays, task.lambda_u, G, b, active),
+        (task.epsilon, task.big_m, task.sigma_y),
+    )
+
+
 class Replanner:
     r"""How `certify` plans: the uniform plan, then re-plans under calibrated back-offs.
 
@@ -234,6 +250,8 @@ class Replanner:
                 or given.task.delta != self.task.delta
                 or given.task.horizon != self.task.horizon
                 or given.system.name != self.system.name
+                or problem_digest(given.system, given.task)
+                != problem_digest(self.system, self.task)
             ):
                 raise ValueError(
                     "uniform: expected the paper's MIQPCC plan (uniform split, contact "

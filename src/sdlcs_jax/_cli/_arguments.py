@@ -201,13 +201,6 @@ def parser() -> argparse.ArgumentParser:
         help="how the loop re-plans: modes (the convex QP of the cheapest feasible known mode "
         "sequence; an MIQP only where none is feasible) or miqp (a time-limited MIQP from there)",
     )
-    cg.add_argument(
-        "--certify-first-point",
-        choices=FIRST_POINTS,
-        default="solver",
-        help="the first incumbent of the loop's MIQPs: solver, or erm (the ERM modes' QP; "
-        "docs/planner.md)",
-    )
 
     ve = add(
         "verify",

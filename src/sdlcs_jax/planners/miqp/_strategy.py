@@ -423,7 +423,9 @@ def solve_with_feedback(
 
     `forces` ("lambda_u", the paper's worst case, or "planned": the last plan's own
     $\bar\lambda_k$) is where the closed-loop covariance evaluates the parametric spread
-    of $C\lambda$ and $F\lambda$ (`closed_loop_covariance(forces=...)`).
+    of $C\lambda$ and $F\lambda$ (`closed_loop_covariance(forces=...)`). Under "planned" the
+    loop stops when the modes repeat, so the returned plan's back-offs were computed at the
+    previous plan's forces, not its own (the forces are not part of the fixed point).
     """
     import warnings
 

@@ -67,7 +67,9 @@ def test_local_search_repairs_flipped_modes(cartpole):
             if np.count_nonzero(start != best) == 2:
                 break
     assert np.count_nonzero(start != best) >= 1 and cost > optimum * 1.001
-    modes, found = local_search(qp, coef, start, cost, deadline=np.inf)
+    modes, found, proven = local_search(qp, coef, start, cost, deadline=np.inf)
+    assert proven  # no deadline: it can only end at a single-flip local optimum
+    assert not local_search(qp, coef, start, cost, deadline=0.0)[2]  # cut before any flip
     assert found == pytest.approx(optimum, rel=1e-6)
     assert np.all((coef.forced < 0) | (modes == (coef.forced == 1)))
 
@@ -173,3 +175,5 @@ def test_threads_two_gives_the_same_optimum_and_is_recorded():
         MIQPSettings(threads=0)
     with pytest.raises(TypeError, match="threads: expected a positive integer"):
         MIQPSettings(threads=1.5)
+    with pytest.raises(ValueError, match="threads: SCIP's concurrent solve only"):
+        MIQPSettings(threads=2, solver="CPLEX")  # would be recorded but never applied

@@ -112,6 +112,11 @@ class MIQPSettings(eqx.Module):
             raise TypeError(f"threads: expected a positive integer, got {self.threads!r}")
         if self.threads < 1:
             raise ValueError(f"threads: expected a positive integer, got {self.threads!r}")
+        if self.threads != 1 and self.solver != "SCIP":
+            raise ValueError(
+                f"threads: SCIP's concurrent solve only; expected 1 with solver "
+                f"{self.solver!r} (set that solver's own threads in `options`)"
+            )
         check_choice("contact", self.contact, CONTACT_FORMS)
         check_choice("first_point", self.first_point, FIRST_POINTS)
         if not self.first_point_time >= 0:

@@ -170,7 +170,7 @@ def local_search(
     deadline: float,
     order: np.ndarray | None = None,
     on_improve: Callable[[float], None] | None = None,
-) -> tuple[np.ndarray, float]:
+) -> tuple[np.ndarray, float, bool]:
     r"""A single-flip local search guided by the mode QP's multipliers.
 
     At the current modes z with gradient g (`ModeQP.solve`), the flip of a free (k, i) has
@@ -181,6 +181,8 @@ def local_search(
     proves the modes a single-flip local optimum (to `PRUNE_TOL`), or when `deadline` (a
     `time.perf_counter()` value) passes. `on_improve(cost)` is called at each improvement.
     Without a gradient (a solver that gives no multipliers) every flip is a candidate.
+    Returns `(modes, cost, proven)`: `proven` is True where the search ended because no
+    candidate flip was left (a single-flip local optimum), False where the deadline cut it.
     """
     free = np.argwhere(coef.forced < 0)
     if order is None:
@@ -198,9 +200,10 @@ def local_search(
             for n in np.lexsort((keys, bound))
             if bound[n] < -PRUNE_TOL * max(abs(cost), 1e-12)
         ]
-        improved = False
+        improved = timed_out = False
         for n in candidates:
             if time.perf_counter() >= deadline:
+                timed_out = True
                 break
             k, i = free[n]
             trial = modes.copy()
@@ -212,8 +215,8 @@ def local_search(
                     on_improve(cost)
                 break
         if not improved:
-            break
-    return modes, cost
+            return modes, cost, not timed_out
+    return modes, cost, False
 
 
 def first_point(
@@ -272,11 +275,9 @@ def first_point(
         if on_point is not None:
             on_point(time.perf_counter() - t0, c)
 
-    modes, cost = local_search(qp, coef, modes, cost, deadline, order=clarity, on_improve=improved)
-    point = qp.point(modes)
-    record.update(
-        qps=qp.count,
-        time=time.perf_counter() - t0,
-        local_optimum=time.perf_counter() < deadline,
+    modes, cost, proven = local_search(
+        qp, coef, modes, cost, deadline, order=clarity, on_improve=improved
     )
+    point = qp.point(modes)
+    record.update(qps=qp.count, time=time.perf_counter() - t0, local_optimum=proven)
     return point, record

@@ -25,3 +25,14 @@ def machine(**versions: str) -> dict:
         "platform": platform.platform(),
         **versions,
     }
+
+
+def jax_machine() -> dict:
+    """`machine()` plus the JAX version, its devices and the XLA flags the run used."""
+    import jax
+
+    return machine(
+        jax=jax.__version__,
+        devices=[str(d) for d in jax.devices()],
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
+    )

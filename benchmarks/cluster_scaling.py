@@ -17,13 +17,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import time
 from pathlib import Path
 
-import jax
-from _machine import machine
+from _machine import jax_machine
 
 import sdlcs_jax as sj
 from sdlcs_jax._cluster import local_cluster, verify_many
@@ -62,11 +60,7 @@ def main() -> None:
     plans = batch(n_plans)
     total = n_plans * samples
     res: dict = {
-        "machine": machine(
-            jax=jax.__version__,
-            devices=[str(d) for d in jax.devices()],
-            xla_flags=os.environ.get("XLA_FLAGS", ""),
-        ),
+        "machine": jax_machine(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "plans": n_plans,
         "samples_per_plan": samples,

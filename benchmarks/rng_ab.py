@@ -31,7 +31,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-from _machine import machine
+from _machine import jax_machine
 from rollout_throughput import benchmark_plan
 
 import sdlcs_jax as sj
@@ -182,11 +182,7 @@ def main() -> None:
     args = ap.parse_args()
     rounds, calls = (2, 2) if args.quick else (7, 8)
     results = {
-        "machine": machine(
-            jax=jax.__version__,
-            devices=[str(d) for d in jax.devices()],
-            xla_flags=os.environ.get("XLA_FLAGS", ""),
-        ),
+        "machine": jax_machine(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "rounds": rounds,
         "targets_rollouts_per_s": {"cartpole_softwalls": 3e6, "dual_manipulators": 1.5e6},

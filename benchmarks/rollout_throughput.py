@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
-from _machine import machine
+from _machine import jax_machine
 
 import sdlcs_jax as sj
 from sdlcs_jax import systems
@@ -186,11 +185,7 @@ def main() -> None:
     sizes = (10**5, 10**4) if args.quick else (10**6, 10**5)
     baseline_n = 50 if args.quick else 300
     results: dict = {
-        "machine": machine(
-            jax=jax.__version__,
-            devices=[str(d) for d in jax.devices()],
-            xla_flags=os.environ.get("XLA_FLAGS", ""),
-        ),
+        "machine": jax_machine(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "benchmarks": {},
     }

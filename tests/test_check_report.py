@@ -2,13 +2,12 @@
 JSON results of the same run, that its links and figure resolve (parser and browser), and
 that a missing figure is found by both."""
 
-import html
 import json
 import shutil
 from pathlib import Path
 
 import pytest
-from test_report import HARNESS, _drawn, _parse, _run_chromium, _screenshot, broken_references
+from test_report import _drawn, _harness, _parse, _screenshot, broken_references
 
 import sdlcs_jax as sj
 from sdlcs_jax._cli import main
@@ -95,20 +94,12 @@ def test_browser_renders_the_check_report_and_misses_a_figure(checked, tmp_path)
     assert _drawn(shot) > 0.05
 
     def images(root: Path) -> list:
-        harness = tmp_path / f"harness-{root.name}.html"
-        index = json.dumps((root / "index.html").as_uri())
-        harness.write_text(HARNESS.replace("INDEX", index))
-        dom = _run_chromium(
-            "--allow-file-access-from-files",
-            "--virtual-time-budget=30000",
-            "--dump-dom",
-            harness.as_uri(),
-        )
-        found = json.loads(html.unescape(dom.split('<pre id="out">')[1].split("</pre>")[0]))
+        found = _harness(root / "index.html", tmp_path / f"harness-{root.name}.html")
         assert found["errors"] == [] and len(found["pages"]) == 1
         return [width for _, width in found["images"]]
 
-    assert len(images(report)) == 1 and images(report)[0] > 600
+    widths = images(report)  # one browser run (it was run twice for the two asserts)
+    assert len(widths) == 1 and widths[0] > 600
     broken = tmp_path / "broken"
     shutil.copytree(report, broken)
     (broken / "intervals.png").unlink()

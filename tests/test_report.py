@@ -276,6 +276,19 @@ def _screenshot(page: Path, png: Path, size: str) -> np.ndarray:
     return matplotlib.image.imread(png)
 
 
+def _harness(index: Path, harness: Path) -> dict:
+    """What the browser found from `index` (HARNESS written to `harness`): the pages it
+    visited, each image with its decoded width, and the load errors."""
+    harness.write_text(HARNESS.replace("INDEX", json.dumps(index.as_uri())))
+    dom = _run_chromium(
+        "--allow-file-access-from-files",
+        "--virtual-time-budget=30000",
+        "--dump-dom",
+        harness.as_uri(),
+    )
+    return json.loads(html.unescape(dom.split('<pre id="out">')[1].split("</pre>")[0]))
+
+
 def test_browser_renders_the_report(report_dir, tmp_path):
     # not blank: text, the table and the plot cover more than a few percent of the window
     index = _screenshot(report_dir / "index.html", tmp_path / "index.png", "1280,1200")
@@ -283,15 +296,7 @@ def test_browser_renders_the_report(report_dir, tmp_path):
     page = report_dir / "plans" / f"{FAILING.stem}.html"
     assert _drawn(_screenshot(page, tmp_path / "page.png", "1280,2400")) > 0.05
 
-    harness = tmp_path / "harness.html"
-    harness.write_text(HARNESS.replace("INDEX", json.dumps((report_dir / "index.html").as_uri())))
-    dom = _run_chromium(
-        "--allow-file-access-from-files",
-        "--virtual-time-budget=30000",
-        "--dump-dom",
-        harness.as_uri(),
-    )
-    found = json.loads(html.unescape(dom.split('<pre id="out">')[1].split("</pre>")[0]))
+    found = _harness(report_dir / "index.html", tmp_path / "harness.html")
     assert found["errors"] == []
     assert len(found["pages"]) == 3  # the index and the two plans it links to
     assert len(found["images"]) == 1 + 2 * len(PAGE_FIGURES)

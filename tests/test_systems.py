@@ -1,5 +1,6 @@
 """The three benchmarks against matrices derived by hand from MODELS.md, and physics sanity."""
 
+import equinox as eqx
 import numpy as np
 import pytest
 
@@ -163,6 +164,31 @@ def test_get_unknown_name_lists_choices():
 def test_get_rejects_unknown_parameter():
     with pytest.raises(ValueError, match="unknown parameters"):
         systems.get("sliding_box", params={"friction": 0.2})
+
+
+def test_benchmark_system_takes_another_model():
+    # A model= replaces the benchmark's physics and keeps its parameters, noise and labels
+    # (it raised "got multiple values for keyword argument 'model'").
+    bench = systems.benchmark("cartpole_softwalls")
+
+    def stiffer_walls(params):
+        lcs = bench.model(params)
+        return eqx.tree_at(lambda m: m.F, lcs, lcs.F / 2.0)
+
+    base = bench.system()
+    system = bench.system({"inv_k1": 0.05}, model=stiffer_walls)
+    assert system.model is stiffer_walls
+    hand = hand_cartpole()
+    np.testing.assert_allclose(system.nominal.F, np.diag([1 / 20.0, 1 / 10.0]) / 2.0)
+    np.testing.assert_allclose(system.nominal.A, hand["A"])
+    np.testing.assert_array_equal(system.W, base.W)
+    assert system.params == {**base.params, "inv_k1": 0.05}
+    assert system.state_names == base.state_names and system.name == base.name
+
+
+def test_benchmark_system_names_an_unknown_argument():
+    with pytest.raises(TypeError, match=r"unknown arguments \['modle'\].*model, param_std"):
+        systems.benchmark("sliding_box").system(modle=None)
 
 
 # --- physics sanity, through the reference simulator -------------------------------------

@@ -39,13 +39,27 @@ class Benchmark:
     table: int  # the paper's table number (I, II, III), also the listing order
 
     def system(self, params: Mapping[str, float] | None = None, **changes) -> SDLCS:
-        """The benchmark's SDLCS, with optional parameter overrides."""
+        """The benchmark's SDLCS, with optional parameter overrides.
+
+        Arguments:
+            params: overrides of physical parameters (names of `self.params` only).
+            changes: replacements of the other `SDLCS` arguments (`model`, `param_std`, `W`,
+                `V`, `name`, `state_names`, `input_names`, `contact_names`); e.g. `model=`
+                runs another `params -> LCS` function at the benchmark's parameters, noise
+                and labels.
+        """
         import numpy as np
 
         unknown = set(params or {}) - set(self.params)
         if unknown:
             raise ValueError(
                 f"{self.name}: unknown parameters {sorted(unknown)}; expected {sorted(self.params)}"
+            )
+        bad = set(changes) - set(_SYSTEM_CHANGES)
+        if bad:
+            raise TypeError(
+                f"{self.name}.system: unknown arguments {sorted(bad)}; expected params or one "
+                f"of {', '.join(_SYSTEM_CHANGES)}"
             )
         states, inputs, contacts = self.labels
         kwargs: dict[str, Any] = dict(
@@ -58,7 +72,21 @@ class Benchmark:
             contact_names=contacts,
         )
         kwargs.update(changes)
-        return SDLCS(self.model, **kwargs)
+        model = kwargs.pop("model", self.model)
+        return SDLCS(model, **kwargs)
+
+
+# The `SDLCS` arguments that `Benchmark.system` lets a caller replace (`params` is merged).
+_SYSTEM_CHANGES = (
+    "model",
+    "param_std",
+    "W",
+    "V",
+    "name",
+    "state_names",
+    "input_names",
+    "contact_names",
+)
 
 
 _REGISTRY: dict[str, Benchmark] = {}

@@ -4,6 +4,7 @@ counted), the closed-loop covariance and the TV-LQR gains, against exact Gaussia
 import json
 from pathlib import Path
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
@@ -144,6 +145,45 @@ def test_saturation_is_applied_and_counted():
     assert abs(rep.saturation[0, 0] - p) < 4 * np.sqrt(p * (1 - p) / rep.samples)
     np.testing.assert_array_equal(rep.saturation[1:], 0.0)
     assert json.loads(json.dumps(rep.to_dict()))["saturation"][0][0] == rep.saturation[0, 0]
+
+
+def test_nan_input_fails_the_sample_and_is_no_saturation():
+    """A model that is NaN at its sampled parameters (A_00 = sqrt(a), a ~ N(1, 1): about
+    16 % of the samples have a < 0) makes those samples' states NaN from step 1, and their
+    policy inputs NaN from then on. Those samples fail (their LCPs get a NaN q: exactly the
+    NaN samples are lcp_failures and violations, no constraint needed, at steps 1..5) and are
+    not counted as saturated: the saturation count is exactly the finite clipped inputs of the
+    same samples.
+    Catches: a NaN input counted as clipped (NaN != NaN: steps 2..5 would read ~16 %
+    saturated and step 1 too many), a NaN sample not failed (0 failures, 0 violations)."""
+
+    def nan_model(p):
+        return sj.lcs(
+            A=jnp.array([[jnp.sqrt(p["a"]), DT], [0.0, 0.95]]),
+            B=[[0.0], [DT]],
+            C=[[0.0], [0.0]],
+            D=[[0.0, 0.0]],
+            E=[[0.0]],
+            F=[[1.0]],
+            h=[10.0],
+        )
+
+    system = sj.SDLCS(nan_model, {"a": 1.0}, {"a": 1.0}, W=np.diag([1e-4, 4e-4]), name="nan")
+    K = np.zeros((N, 1, 2))
+    K[1, 0, 0] = 8.0
+    plan = with_gains(plan_from_inputs(system, task_with(u_min=[-1.0], u_max=[1.0]), U), K)
+    S = 5_000
+    X = trajectories(plan, S, seed=4)["x"]
+    nan = np.isnan(X[:, 1, 0])
+    assert np.all(np.isnan(X[nan, -1])) and not np.any(np.isnan(X[~nan]))
+    assert 0.13 * S < nan.sum() < 0.19 * S  # P(a < 0) = 0.159
+    raw1 = U[1, 0] + 8.0 * (X[~nan, 1, 0] - np.asarray(plan.x)[1, 0])
+    rep = verify(plan, S, seed=4)
+    assert rep.lcp_failures == rep.violations == nan.sum()
+    assert rep.failed_solves == 5 * nan.sum()  # steps 1..5 of each NaN sample
+    saturated = np.rint(rep.saturation * S).astype(int)
+    assert saturated[1, 0] == np.count_nonzero(np.abs(raw1) > 1.0) > 0
+    np.testing.assert_array_equal(saturated[[0, 2, 3, 4, 5]], 0)
 
 
 def test_zero_gains_reproduce_open_loop_bit_for_bit(tmp_path):

@@ -65,8 +65,9 @@ class Report:
     rollouts_per_s: float
     trajectories: np.ndarray | None = None  # (keep, N+1, nx)
     bands: dict[float, tuple[np.ndarray, np.ndarray]] | None = None
-    # (N, nu) fraction of samples whose policy input was clipped at the bounds; None for an
-    # open-loop plan (its inputs lie within the bounds: nothing to clip)
+    # (N, nu) fraction of samples whose policy input was clipped at the bounds (a NaN input
+    # is not: its sample fails, `lcp_failures`); None for an open-loop plan (its inputs
+    # lie within the bounds: nothing to clip)
     saturation: np.ndarray | None = None
     contact_model: str = "exact"  # the simulator's contact model (`sdlcs_jax.contact`)
     # as mode_agreement, jointly over the channels whose force acts on the state only

@@ -367,7 +367,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
             raw = ubar[j] + sum(Kk[j, i] * dx[i] for i in range(spec.nx))
             clipped = jnp.clip(raw, dyn["u_lo"][j], dyn["u_hi"][j])
             uk.append(clipped)
-            sat.append(clipped != raw)  # a NaN input counts as clipped (NaN != NaN)
+            sat.append((clipped != raw) & ~jnp.isnan(raw))  # a NaN is no saturation
         return uk, jnp.stack(sat) if sat else jnp.zeros((0, lanes), dtype=bool)
 
     def step(carry, inp):

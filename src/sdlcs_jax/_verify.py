@@ -9,7 +9,9 @@ judges its baselines) or when any of its LCPs fails (a failure is a violation, a
 
 A plan with feedback gains (`Plan.K`, see docs/feedback.md) is run as its policy: the input of
 a sample is $\mathrm{clip}(\bar u_k + K_k(x_k - \bar x_k), u_{min}, u_{max})$, and the report
-gives the rate at which the clip acted, per step and input (`Report.saturation`).
+gives the rate at which the clip acted, per step and input (`Report.saturation`). A NaN input
+(a sample whose state went NaN) is no saturation: the sample's LCP gets a NaN q and fails
+(`Report.lcp_failures`, a violation).
 """
 
 from __future__ import annotations

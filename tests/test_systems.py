@@ -143,6 +143,54 @@ def test_tasks_at_paper_deltas(name, deltas):
         assert all(c.risk == pytest.approx(delta / (per * 20) / 2) for c in terminal)
 
 
+# The paper's chance constraints (its sections on each benchmark), at one Delta each, N = 20:
+# the cartpole's at Delta/(4N), the box's and the dual manipulators' at Delta/(2N); a
+# two-sided constraint is two rows of half its risk. The numbers are written out.
+PAPER_RISKS = {
+    ("cartpole_softwalls", 0.2): {
+        "x1_max": 0.0025,  # 0.2 / 80
+        "x2_max": 0.0025,
+        "x1_N_lower": 0.00125,
+        "x1_N_upper": 0.00125,
+        "x2_N_lower": 0.00125,
+        "x2_N_upper": 0.00125,
+    },
+    ("sliding_box", 0.1): {
+        "x1_min": 0.0025,  # 0.1 / 40
+        "x1_N_lower": 0.00125,
+        "x1_N_upper": 0.00125,
+        "x2_N_lower": 0.00125,
+        "x2_N_upper": 0.00125,
+    },
+    ("dual_manipulators", 0.2): {
+        "x1_min": 0.005,  # 0.2 / 40
+        "x1_N_lower": 0.0025,  # |x1_N| <= 0.01 at 0.005, each side 0.0025
+        "x1_N_upper": 0.0025,
+    },
+}
+
+
+@pytest.mark.parametrize("name, delta", sorted(PAPER_RISKS))
+def test_terminal_risk_is_the_papers_split(name, delta):
+    """Each row's risk, and the planner's back-off multiplier alpha_l = Phi^-1(1 - r_l) from
+    Python's own NormalDist (not scipy's norm.isf, which the planner uses).
+    Catches: a two-sided constraint whose rows each take the whole risk (0.0025 where the
+    paper's split gives 0.00125), a benchmark at Delta/(4N) instead of Delta/(2N) or back,
+    and a multiplier taken at the pair's risk."""
+    from statistics import NormalDist
+
+    from sdlcs_jax.planners import miqp
+
+    system, task = systems.get(name, delta=delta)
+    got = {c.name: c.risk for c in task.constraints}
+    assert got.keys() == PAPER_RISKS[name, delta].keys()
+    for row, risk in PAPER_RISKS[name, delta].items():
+        assert got[row] == pytest.approx(risk, rel=1e-12), row
+    alpha = miqp.risk_multipliers(task, system.nc).alpha
+    want = [NormalDist().inv_cdf(1 - PAPER_RISKS[name, delta][c.name]) for c in task.constraints]
+    np.testing.assert_allclose(alpha, want, rtol=1e-9)
+
+
 def test_cartpole_task_values():
     _, task = systems.get("cartpole_softwalls", delta=0.2)
     G, b, _, active = task.constraint_arrays()

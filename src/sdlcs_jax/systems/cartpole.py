@@ -4,7 +4,9 @@ $x = [$cart position, pole angle, cart velocity, pole angular velocity$]$, $u = 
 $\lambda = [$wall 1 force, wall 2 force$]$. The walls are springs of stiffness $k_i$ at
 distance $d$; $F = \mathrm{diag}(1/k_1, 1/k_2)$ is a positive diagonal, so the LCP has a unique
 closed-form solution. Uncertain: $1/k_1$ and $1/k_2$ (std 1e-5); additive noise on
-$x_1, x_2$ (std 2e-4). Explicit Euler with dt = 0.033.
+$x_1, x_2$ (std 2e-4). Explicit Euler with dt = 0.033. Chance constraints (the paper's), each
+at risk $\Delta/(4N)$: $x_{1,k} \le 0.05$, $x_{2,k} \le 0.15$ ($k < N$), $|x_{1,N}| \le 0.02$,
+$|x_{2,N}| \le 0.04$; a two-sided one is two rows of $\Delta/(8N)$.
 
 Values the paper does not state, chosen here:
 

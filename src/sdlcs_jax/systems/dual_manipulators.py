@@ -5,7 +5,9 @@ $u = [$left arm accel, right arm accel$]$, $\lambda = [\lambda_1, \lambda_2, \ga
 \lambda_-]$. Quasi-static box
 ($x_{2,k+1} = (\lambda_1 - \lambda_2 + \lambda_+ - \lambda_-)/\alpha$),
 double-integrator arms, soft arm contacts of stiffness $k$. Uncertain: $\mu$ and $1/k$
-(std 1e-4 each); additive noise on $x_1$ (std 2e-4).
+(std 1e-4 each); additive noise on $x_1$ (std 2e-4). Chance constraints (the paper's), each at
+risk $\Delta/(2N)$: $x_{1,k} \ge -0.17$ ($k < N$), $|x_{1,N}| \le 0.01$ (two rows of
+$\Delta/(4N)$: 0.0025 each at $\Delta = 0.2$).
 
 Values the paper does not state, chosen here:
 

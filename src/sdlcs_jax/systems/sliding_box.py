@@ -4,6 +4,8 @@ $x = [$position, velocity$]$, $u = [$push$]$, $\lambda = [\gamma, \lambda_+, \la
 ($\gamma$ a slack). The velocity is algebraic: $x_{2,k+1} = (u_k + \lambda_+ - \lambda_-)/\alpha$.
 $F$ is not a P-matrix: while the box sticks, $\lambda_+$ and $\lambda_-$ are not unique, but the
 velocity is. Uncertain: $\mu$ (std 1e-5, it enters $h$); additive noise on $x_1$ (std 4e-4).
+Chance constraints (the paper's), each at risk $\Delta/(2N)$: $x_{1,k} \ge 0.885$ ($k < N$),
+$0.89 \le x_{1,N} \le 0.91$, $|x_{2,N}| \le 0.1$; a two-sided one is two rows of $\Delta/(4N)$.
 
 Values the paper does not state, chosen here:
 

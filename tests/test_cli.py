@@ -363,6 +363,27 @@ def test_plan_cartpole_writes_a_loadable_plan(capfd, tmp_path):
     np.testing.assert_array_equal(plan.task.x0, task.x0)
 
 
+def test_plan_summary_time_is_the_commands_wall_time(monkeypatch, capsys, tmp_path):
+    """The summary's time= is the command's wall time, solve_time= the plan's solver seconds
+    (a planner that takes 0.5 s of wall time for a plan that records 0.1 solver seconds).
+    Catches: the solver's seconds reported as the time (time=0.1s)."""
+    import time
+
+    import sdlcs_jax.planners
+
+    def slow(system, task, method, **options):
+        time.sleep(0.5)
+        plan = plan_from_inputs(system, task, np.zeros((task.horizon, system.nu)))
+        return plan.replace(solve_time=0.1)
+
+    monkeypatch.setattr(sdlcs_jax.planners, "make_plan", slow)
+    out = tmp_path / "p.json"
+    assert main(["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(out)]) == 0
+    fields = dict(f.split("=", 1) for f in capsys.readouterr().out.split() if "=" in f)
+    assert 0.5 <= float(fields["time"].removesuffix("s")) < 30.0
+    assert fields["solve_time"] == "0.1s" and load_plan(out).solve_time == 0.1
+
+
 def test_plan_sigma_x_modes(tmp_path, capsys):
     out = tmp_path / "m.json"
     argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--contact", "lcp"]

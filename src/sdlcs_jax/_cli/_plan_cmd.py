@@ -23,6 +23,7 @@ def _task_options(args) -> dict:
 
 
 def cmd_plan(args) -> int:
+    start = time.perf_counter()  # the summary's time: the command's wall time
     from .. import systems
     from .._errors import PlanningError
     from .._plan_io import save_plan
@@ -68,7 +69,8 @@ def cmd_plan(args) -> int:
         print(
             f"{args.output}: {plan.method} {args.system} delta={task.delta} "
             f"status={plan.status} objective={plan.objective:.6g} gap={plan.gap:.2g} "
-            f"time={plan.solve_time:.1f}s solver={plan.solver}"
+            f"time={time.perf_counter() - start:.1f}s solve_time={plan.solve_time:.1f}s "
+            f"solver={plan.solver}"
         )
     return 0
 

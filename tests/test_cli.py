@@ -407,6 +407,41 @@ def test_plan_first_point_and_threads_reach_the_planner(tmp_path, capsys):
     assert settings["first_point_record"]["seed"] in ("nominal", "erm")
 
 
+def test_plan_feedback_forces_reaches_the_planner(monkeypatch, capsys, tmp_path):
+    """`--feedback-forces planned` with `--feedback lqr` reaches the planner (and the
+    registry gives it to the MIQPCC); without `--feedback lqr`, or with `--certify`, it is a
+    usage error naming both flags, and no plan is written.
+    Catches: the flag parsed but not passed on, the registry dropping it (the planner would
+    keep "lambda_u"), the flag silently ignored for an open-loop plan."""
+    import sdlcs_jax.planners
+    from sdlcs_jax.planners import planner_for
+
+    assert planner_for("miqpcc", feedback="lqr", feedback_forces="planned").feedback_forces == (
+        "planned"
+    )
+    seen = {}
+
+    def record(system, task, method, **options):
+        seen.update(options)
+        return plan_from_inputs(system, task, np.zeros((task.horizon, system.nu)))
+
+    monkeypatch.setattr(sdlcs_jax.planners, "make_plan", record)
+    out = tmp_path / "p.json"
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--quiet", "-o", str(out)]
+    assert main([*argv, "--feedback", "lqr", "--feedback-forces", "planned"]) == 0
+    assert seen["feedback"] == "lqr" and seen["feedback_forces"] == "planned"
+    seen.clear()
+    assert main([*argv, "--feedback", "lqr"]) == 0
+    assert "feedback_forces" not in seen  # the planner's default (lambda_u)
+    out.unlink()
+    for extra in (["--feedback-forces", "planned"], ["--feedback", "lqr", "--certify"]):
+        more = ["--feedback-forces", "lambda_u"] if "--certify" in extra else []
+        assert main([*argv, *extra, *more]) == 2
+        err = capsys.readouterr().err
+        assert "--feedback-forces: applies to --feedback lqr without --certify" in err, err
+        assert not out.exists()
+
+
 def test_plan_quiet_prints_nothing(capsys, tmp_path):
     out = tmp_path / "q.json"
     argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--quiet", "-o", str(out)]

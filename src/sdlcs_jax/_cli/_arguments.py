@@ -9,6 +9,7 @@ from .._options import (
     CONTACT_FORMS,
     EVENTS,
     FAMILYWISE,
+    FEEDBACK_FORCES,
     FEEDBACK_MODES,
     FIRST_POINTS,
     METHODS,
@@ -143,6 +144,14 @@ def parser() -> argparse.ArgumentParser:
         help="none: the paper's open-loop inputs; lqr: a policy, inputs planned with TV-LQR "
         "gains along the plan's modes (closed-loop covariance, input chance constraints; "
         "miqpcc; docs/feedback.md)",
+    )
+    pl.add_argument(
+        "--feedback-forces",
+        choices=FEEDBACK_FORCES,
+        default=None,
+        help="with --feedback lqr: the contact forces at which the closed-loop covariance "
+        "takes the parametric spread of C lambda and F lambda: lambda_u (the default, the "
+        "paper's worst case) or planned (the last plan's own forces; docs/feedback.md)",
     )
     pl.add_argument(
         "--first-point",

@@ -35,6 +35,7 @@ def cmd_plan(args) -> int:
         system, task = systems.get(args.system, args.delta, **_task_options(args))
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc)) from None
+    feedback_forces = _feedback_forces(args)
     if args.certify:
         return _certify_plan(args, system, task)
     try:
@@ -50,6 +51,7 @@ def cmd_plan(args) -> int:
             contact=args.contact,
             sigma_x=args.sigma_x,
             feedback=args.feedback,
+            **feedback_forces,
             first_point=args.first_point,
             threads=args.threads,
             verbose=args.verbose,
@@ -73,6 +75,18 @@ def cmd_plan(args) -> int:
             f"solver={plan.solver}"
         )
     return 0
+
+
+def _feedback_forces(args) -> dict:
+    """`--feedback-forces`, which only a planned policy (`--feedback lqr`) takes."""
+    if args.feedback_forces is None:
+        return {}
+    if args.feedback != "lqr" or args.certify:
+        raise UsageError(
+            "--feedback-forces: applies to --feedback lqr without --certify only (the "
+            "closed-loop covariance of a planned policy); drop it or add --feedback lqr"
+        )
+    return {"feedback_forces": args.feedback_forces}
 
 
 def _certify_plan(args, system, task) -> int:

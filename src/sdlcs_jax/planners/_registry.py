@@ -31,6 +31,7 @@ _APPLIES: dict[str, tuple[Method, ...]] = {
     "progress": ("miqpcc", "nominal"),
     "sigma_x": ("miqpcc",),
     "feedback": ("miqpcc",),
+    "feedback_forces": ("miqpcc",),
     "first_point": ("miqpcc", "nominal"),
     "threads": ("miqpcc", "nominal"),
     "beta": ("erm", "ccc"),
@@ -45,7 +46,8 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
         method: "miqpcc" (the paper's), "nominal", "erm" or "ccc".
         options: solver, time_limit, mip_gap (miqpcc, nominal); contact (miqpcc, nominal:
             "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); feedback (miqpcc:
-            "none" or "lqr", docs/feedback.md); first_point, threads (miqpcc, nominal:
+            "none" or "lqr", docs/feedback.md); feedback_forces (miqpcc with feedback "lqr":
+            "lambda_u" or "planned"); first_point, threads (miqpcc, nominal:
             `MIQPSettings`); beta (erm, ccc); delta_z (ccc); verbose,
             progress (miqpcc, nominal). An option that does not apply to
             `method` is ignored, except a covariance model for the nominal plan.

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._sequential import FAIL, INCONCLUSIVE, PASS
-from . import _figures
 from ._html import SORTER, esc, fmt_ci, img_tag, page, td, verdict_span
+from ._layout import Grid, log_axis, new_figure, save
 from ._write import INDEX, write_folder
 
 if TYPE_CHECKING:
@@ -67,7 +67,7 @@ def write_check_report(
 
     def fill(root: Path) -> None:
         fig = intervals_figure([outcomes[i] for i in order], [i for i in order])
-        _figures.save(fig, root / FIGURE)
+        save(fig, root / FIGURE)
         w, h = fig.get_size_inches() * fig.dpi
         page = _index(
             outcomes, order, (round(w), round(h)), checks_file, familywise, family_error_bound
@@ -86,10 +86,8 @@ def intervals_figure(outcomes: Sequence[CheckOutcome], numbers: Sequence[int]):
     the verdict against the expectation."""
     labels = [_label(o, i) for o, i in zip(outcomes, numbers, strict=True)]
     left = 0.6 + 0.062 * max(len(s) for s in labels)
-    grid = _figures._Grid(
-        width=6.0, height=0.26 * len(outcomes) + 0.3, left=left, right=2.6, top=0.5
-    )
-    fig, axes = _figures._figure(1, 1, grid)
+    grid = Grid(width=6.0, height=0.26 * len(outcomes) + 0.3, left=left, right=2.6, top=0.5)
+    fig, axes = new_figure(1, 1, grid)
     ax = axes[0]
     y = np.arange(len(outcomes))
     floor = min(0.3 / o.result.samples for o in outcomes)
@@ -116,7 +114,7 @@ def intervals_figure(outcomes: Sequence[CheckOutcome], numbers: Sequence[int]):
     ax.set_xscale("log")
     hi = max(max(o.result.ci[1] for o in outcomes), max(o.result.delta for o in outcomes))
     ax.set_xlim(floor / 1.5, min(1.5, hi * 2))
-    _figures._log_axis(ax.xaxis)
+    log_axis(ax.xaxis)
     ax.set_xlabel(
         "P(violation) [probability]: the confidence sequence's interval at the stopping "
         "time (bar) and the delta tested (black tick)",

@@ -49,7 +49,6 @@ None); the failed certificate is reported in `CertifyResult.certificate`.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -69,7 +68,11 @@ from ._calibration import (
     slack,
 )
 from ._calibration import calibration_samples as calibration_samples_of
-from ._certificate import CERTIFICATE_METHODS, Certificate, CertificateMethod
+from ._certificate import CERTIFICATE_METHODS, CertificateMethod
+from ._certificate_run import issue_certificate
+from ._certificate_run import recheck as recheck
+from ._certify_result import CertifyResult as CertifyResult
+from ._certify_result import Iteration as Iteration
 from ._errors import InfeasibleError, NoIncumbentError
 from ._lcs import SDLCS
 from ._options import (
@@ -84,54 +87,9 @@ from ._options import (
     check_choice,
 )
 from ._plan import Plan
-from ._probability import clopper_pearson
 from ._task import Task
 
-__all__ = ["CertifyResult", "Iteration", "certify", "margins"]
-
-
-@dataclasses.dataclass(frozen=True)
-class Iteration:
-    """One planner run of the loop and its calibration (`probability` on `seed`)."""
-
-    scale: float
-    seed: int
-    objective: float | None  # None: the planner found no plan at this scale
-    probability: float | None
-    accepted: bool
-    modes_changed: int | None
-    status: str
-    seconds: float
-    how: str = "uniform"  # "uniform", "modes", "miqp from modes", "miqp", "same plan"
-    predicted_scale: float | None = None  # the prediction that proposed this scale
-
-    def record(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-@dataclasses.dataclass(frozen=True)
-class CertifyResult:
-    """What `certify` returns.
-
-    Arguments:
-        plan: the plan kept (with its certificate where certified, else without one).
-        certificate: the certificate of `plan` (PASS or not).
-        uniform: the paper's plan (uniform split) the loop started from.
-        history: every planner run with its calibration.
-        stop_reason: "converged", "repeat" or "iteration_limit".
-        wall_s: seconds in all (planner runs, calibration and certificate).
-    """
-
-    plan: Plan
-    certificate: Certificate
-    uniform: Plan
-    history: tuple[Iteration, ...]
-    stop_reason: str
-    wall_s: float
-
-    @property
-    def certified(self) -> bool:
-        return self.certificate.certified
+__all__ = ["CertifyResult", "Iteration", "certify", "margins", "recheck"]
 
 
 def _accept_level(delta: float, n_cal: int, n_cert: int) -> float:
@@ -371,7 +329,7 @@ def certify(
             break
         plan, current_scale, status = candidate, new, "planned"
     chosen = best if best is not None else fallback
-    cert = _certificate(
+    cert = issue_certificate(
         chosen,
         method,
         certificate_samples,
@@ -405,75 +363,3 @@ def certify(
         stop_reason=stop,
         wall_s=time.perf_counter() - t0,
     )
-
-
-def _certificate(
-    plan: Plan,
-    method: CertificateMethod,
-    samples: int,
-    seed: int,
-    confidence: float,
-    calibration_seeds: list[int],
-    calibration_samples: int,
-    iterations: int,
-    stop: str,
-) -> Certificate:
-    """Verify `plan` once on the certificate seed (the only use of those samples)."""
-    from ._verify import check, verify
-
-    common: dict[str, Any] = dict(
-        seed=int(seed),
-        confidence=float(confidence),
-        delta=float(plan.task.delta),
-        calibration_seeds=tuple(calibration_seeds),
-        calibration_samples=int(calibration_samples),
-        iterations=int(iterations),
-        stop_reason=stop,
-    )
-    if method == "clopper_pearson":
-        rep = verify(plan, samples, seed=seed, confidence=confidence)
-        lo, hi = clopper_pearson(rep.violations, rep.samples, confidence)
-        return Certificate(
-            method=method,
-            samples=rep.samples,
-            violations=rep.violations,
-            interval=(lo, hi),
-            verdict="PASS" if hi <= plan.task.delta else "FAIL",
-            **common,
-        )
-    res = check(plan, confidence=confidence, max_samples=samples, seed=seed)
-    return Certificate(
-        method=method,
-        samples=res.samples,
-        violations=res.violations,
-        interval=res.ci,
-        verdict=res.verdict,
-        budget=samples,
-        **common,
-    )
-
-
-def recheck(plan: Plan) -> tuple[bool, str]:
-    """Re-run a certificate's own samples: `(same counts and verdict, message)`."""
-    cert = plan.certificate
-    if cert is None:
-        return False, "the plan has no certificate"
-    from ._verify import check, verify
-
-    if cert.method == "clopper_pearson":
-        rep = verify(plan, cert.samples, seed=cert.seed, confidence=cert.confidence)
-        n, k = rep.samples, rep.violations
-    else:
-        res = check(
-            plan,
-            confidence=cert.confidence,
-            max_samples=cert.budget or cert.samples,
-            seed=cert.seed,
-        )
-        n, k = res.samples, res.violations
-    same = n == cert.samples and k == cert.violations
-    msg = (
-        f"certificate re-checked: {k} violations in {n} samples (seed {cert.seed}), "
-        f"{'as recorded' if same else f'recorded {cert.violations} in {cert.samples}: MISMATCH'}"
-    )
-    return same, msg

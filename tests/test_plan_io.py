@@ -582,3 +582,24 @@ def test_plan_replace_validates_like_a_new_plan():
         plan.replace(colour="red")
     with pytest.raises(ValueError, match="Plan.method"):
         plan.replace(method="magic")
+
+
+def test_plans_pickle_for_the_users_processes():
+    """A stored plan (nested settings) survives pickle and deepcopy whole: the same file
+    bytes, equal and hashable settings, still read-only, the same verification counts.
+    Catches: the read-only settings refusing pickle's item-by-item rebuild ("Plan settings
+    are read-only"), a rebuild into a plain (writable, unhashable) dict."""
+    import pickle
+
+    stored = Path(__file__).resolve().parents[1] / "verify" / "plans"
+    plan = load_plan(stored / "sliding_box_miqpcc_d0.1.json")
+    assert any(isinstance(v, dict) for v in plan.settings.values())  # nested: the hard case
+    for back in (pickle.loads(pickle.dumps(plan)), copy.deepcopy(plan)):
+        assert json.dumps(plan_to_dict(back)) == json.dumps(plan_to_dict(plan))
+        assert back.setting_items == plan.setting_items
+        assert hash(back.setting_items) == hash(plan.setting_items)
+        nested = next(v for v in back.settings.values() if isinstance(v, dict))
+        with pytest.raises(TypeError, match="read-only"):
+            nested["x"] = 1
+    again = pickle.loads(pickle.dumps(plan))
+    assert sj.verify(again, 2048, seed=0).violations == sj.verify(plan, 2048, seed=0).violations

@@ -46,6 +46,9 @@ class Plan(eqx.Module):
         certificate: the plan's certificate (`Certificate`, from `sdlcs_jax.certify`): a
             Monte Carlo bound on its violation probability from samples never used to make
             it; None for a plan that was not certified.
+
+    A `Plan` pickles (for a user's own processes, e.g. `multiprocessing`); plan files are
+    JSON only (`save_plan`, `load_plan`), never pickles.
     """
 
     system: SDLCS
@@ -184,6 +187,10 @@ class _FrozenDict(dict):
         raise TypeError("Plan settings are read-only")
 
     __setitem__ = __delitem__ = update = pop = popitem = clear = setdefault = _readonly
+
+    def __reduce__(self):
+        # pickle (a user's multiprocessing) rebuilds it whole; item by item it would refuse
+        return (_FrozenDict, (dict(self),))
 
 
 def _freeze(value):

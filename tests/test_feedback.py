@@ -4,6 +4,7 @@ counted), the closed-loop covariance and the TV-LQR gains, against exact Gaussia
 import json
 from pathlib import Path
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -157,16 +158,9 @@ def test_nan_input_fails_the_sample_and_is_no_saturation():
     Catches: a NaN input counted as clipped (NaN != NaN: steps 2..5 would read ~16 %
     saturated and step 1 too many), a NaN sample not failed (0 failures, 0 violations)."""
 
-    def nan_model(p):
-        return sj.lcs(
-            A=jnp.array([[jnp.sqrt(p["a"]), DT], [0.0, 0.95]]),
-            B=[[0.0], [DT]],
-            C=[[0.0], [0.0]],
-            D=[[0.0, 0.0]],
-            E=[[0.0]],
-            F=[[1.0]],
-            h=[10.0],
-        )
+    def nan_model(p):  # linear_model with A_00 = sqrt(a) (1 at the nominal a)
+        lcs = linear_model(p)
+        return eqx.tree_at(lambda m: m.A, lcs, lcs.A.at[0, 0].set(jnp.sqrt(p["a"])))
 
     system = sj.SDLCS(nan_model, {"a": 1.0}, {"a": 1.0}, W=np.diag([1e-4, 4e-4]), name="nan")
     K = np.zeros((N, 1, 2))

@@ -189,6 +189,12 @@ def test_terminal_risk_is_the_papers_split(name, delta):
     alpha = miqp.risk_multipliers(task, system.nc).alpha
     want = [NormalDist().inv_cdf(1 - PAPER_RISKS[name, delta][c.name]) for c in task.constraints]
     np.testing.assert_allclose(alpha, want, rtol=1e-9)
+    # the whole Boole sum (rows x steps, and the complementarity's Delta/2) is the 1.025 /
+    # 1.05 Delta that docs/certify.md states for the paper's split
+    _, _, risk, active = task.constraint_arrays()
+    total = float(np.sum(risk[:, None] * active)) + 20 * system.nc * task.comp_risk(system.nc)
+    factor = {"cartpole_softwalls": 1.025, "sliding_box": 1.05, "dual_manipulators": 1.025}
+    assert total == pytest.approx(factor[name] * delta, rel=1e-12)
 
 
 def test_cartpole_task_values():

@@ -1,6 +1,8 @@
 """`first_point="erm"` (planners/miqp/_first_point.py): a feasible first point from the ERM
 NLP's modes, the mode QP and a local search; the planner's optimum does not change."""
 
+import collections
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from sdlcs_jax.planners import MIQPSettings, plan_miqpcc
 from sdlcs_jax.planners.miqp import coefficients, constraint_violation, tighten
 from sdlcs_jax.planners.miqp._first_point import PRUNE_TOL, ModeQP, first_point, local_search
 from sdlcs_jax.planners.miqp._precheck import precheck
+from sdlcs_jax.planners.miqp._solvers import UNVERIFIED
 
 STORED = "verify/plans/cartpole_softwalls_miqpcc_d0.5.json"  # proven optimal (gap <= 1e-5)
 
@@ -44,6 +47,32 @@ def test_first_point_is_feasible_and_near_the_optimum(cartpole):
     optimum = load_plan(STORED).objective
     assert optimum * (1 - 1e-5) <= point.objective <= optimum * 1.01
     assert point.objective <= record["seed_cost"] * (1 + 1e-12)
+
+
+def test_first_point_solves_the_qp_of_its_modes_once(cartpole, monkeypatch):
+    """The QP of the modes returned is solved once (the seed's cost and gradient come from
+    one solve, the point of the final modes is the one already solved), and the point is
+    the QP's optimum of those modes (an independent, fresh QP re-solves it).
+
+    Catches: the seed's QP solved again for its gradient, the final point re-solved (each
+    doubles the count of the returned modes), a cached point of other modes returned.
+    """
+    system, task, coef = cartpole
+    counts: collections.Counter = collections.Counter()
+    solve = ModeQP.solve
+
+    def counting(self, modes):
+        counts[np.asarray(modes, dtype=bool).tobytes()] += 1
+        return solve(self, modes)
+
+    monkeypatch.setattr(ModeQP, "solve", counting)
+    point, record = first_point(system, task, coef, budget=2.0)
+    monkeypatch.undo()
+    assert point is not None and counts[np.asarray(point.z).tobytes()] == 1
+    assert record["qps"] == sum(counts.values())
+    fresh = ModeQP(system, task, coef).point(point.z)
+    assert fresh is not None and fresh.objective == pytest.approx(point.objective, rel=1e-9)
+    np.testing.assert_allclose(point.u, fresh.u, rtol=1e-6, atol=1e-8)
 
 
 def test_local_search_repairs_flipped_modes(cartpole):
@@ -168,7 +197,9 @@ def test_threads_two_gives_the_same_optimum_and_is_recorded():
     """
     system, task = systems.get("cartpole_softwalls", delta=0.5)
     plan = plan_miqpcc(system, task, time_limit=60, threads=2)
-    assert plan.status == "optimal" and plan.settings["threads"] == 2
+    # the bound read back after a concurrent solve can be stale: then not "optimal"
+    assert plan.status in ("optimal", UNVERIFIED) and plan.settings["threads"] == 2
+    assert plan.status != "optimal" or plan.gap <= 1e-4
     assert abs(plan.objective - load_plan(STORED).objective) <= 1e-6 * plan.objective
     assert "threads" not in load_plan(STORED).settings
     with pytest.raises(ValueError, match="threads: expected a positive integer"):

@@ -74,3 +74,70 @@ def test_start_solution_is_the_first_incumbent(cartpole):
     cold = solve(third, solver="SCIP", options=options)
     assert cold.start_accepted is None
     assert not (cold.has_point and np.array_equal(h3.z.value, start[3]))
+
+
+class _FakeModel:
+    """What `scip_status` reads of a SCIP model, with the values of a concurrent solve
+    measured on the cartpole (status "gaplimit", a stale dual bound 1.4e-3 below)."""
+
+    def __init__(self, status: str, primal: float, dual: float):
+        self.status, self.primal, self.dual = status, primal, dual
+
+    def getStatus(self):
+        return self.status
+
+    def getNNodes(self):
+        return 1
+
+    def getNSols(self):
+        return 1
+
+    def getPrimalbound(self):
+        return self.primal
+
+    def getDualbound(self):
+        return self.dual
+
+
+def test_concurrent_status_is_optimal_only_where_the_bound_proves_the_gap():
+    """After `solveConcurrent` SCIP says "gaplimit" while the bound it gives back is stale
+    (gap 1.4e-3 > mip_gap 1e-4): the status is then "gap_unverified"; with a bound that
+    proves the gap it stays "optimal", and a one-thread solve keeps SCIP's status.
+
+    Catches: the stale bound reported as a proof (status "optimal" with gap > mip_gap).
+    """
+    from sdlcs_jax.planners.miqp._solvers import UNVERIFIED, relative_gap, scip_status
+
+    stale = _FakeModel("gaplimit", 0.9038600580350398, 0.9026024472836625)
+    status, gap, _, _, dual = scip_status(stale, 1e-4, concurrent=True)
+    assert status == UNVERIFIED and gap == relative_gap(0.9038600580350398, dual) > 1e-4
+    fresh = _FakeModel("gaplimit", 0.9038600580350398, 0.9038580430918586)
+    assert scip_status(fresh, 1e-4, concurrent=True)[0] == "optimal"
+    assert scip_status(stale, 1e-4, concurrent=False)[0] == "optimal"  # one thread: SCIP's
+    assert scip_status(_FakeModel("timelimit", 1.0, 0.5), 1e-4, concurrent=True)[0] == (
+        "time_limit"
+    )
+
+
+def test_cplex_records_the_gap_it_achieved():
+    """CPLEX (Community Edition, through cvxpy) at mip_gap 5 %: the plan's gap is the one
+    of its point against CPLEX's best bound (recorded as `dual_bound`), at most 5 %, not the
+    5 % asked for; at 1e-4 it proves the stored optimum.
+
+    Catches: the requested mip_gap recorded as the gap (no bound behind it).
+    """
+    from sdlcs_jax import load_plan
+    from sdlcs_jax.planners import plan_miqpcc
+    from sdlcs_jax.planners.miqp import relative_gap
+
+    system, task = systems.get("cartpole_softwalls", delta=0.5)
+    optimum = load_plan("verify/plans/cartpole_softwalls_miqpcc_d0.5.json").objective
+    plan = plan_miqpcc(system, task, solver="CPLEX", time_limit=60, mip_gap=0.05)
+    bound = plan.settings["dual_bound"]
+    assert bound is not None and bound <= plan.objective * (1 + 1e-9)
+    assert bound <= optimum * (1 + 1e-7)  # a valid bound on the proven optimum
+    assert plan.gap == relative_gap(plan.objective, max(min(bound, plan.objective), 0.0))
+    assert plan.gap <= 0.05 and plan.gap != 0.05
+    exact = plan_miqpcc(system, task, solver="CPLEX", time_limit=60, mip_gap=1e-4)
+    assert exact.status == "optimal" and exact.gap <= 1e-4
+    assert abs(exact.objective - optimum) <= 1e-6 * optimum

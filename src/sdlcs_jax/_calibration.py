@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 
 from ._allocation import RiskAllocation
+from ._errors import InfeasibleError
 from ._lcs import SDLCS, model_digest
 from ._options import Contact
 from ._plan import Plan
@@ -159,14 +160,14 @@ def mode_fixed_plan(
     moved in by `input_backoff`): the convex QP's optimum as a checked `Plan` (status
     "optimal" of the QP, gap 0: optimal for these modes only), None where these modes are
     infeasible. Built on the planner's public layers (`coefficients`, `polish`, `retrieve`)."""
-    from .planners.miqp import SolveInfo, coefficients, polish, retrieve
+    from .planners.miqp import SolveInfo, backed_off, coefficients, polish, retrieve
 
     coef = coefficients(system, task, contact=contact, allocation=allocation)
     if input_backoff is not None:
-        lo, hi = coef.u_lo + input_backoff, coef.u_hi - input_backoff
-        if np.any(lo > hi):
+        try:
+            coef = backed_off(coef, np.asarray(input_backoff, dtype=np.float64))
+        except InfeasibleError:  # no input left at some step: these modes drop out
             return None
-        coef = coef.replace(u_lo=lo, u_hi=hi)
     with warnings.catch_warnings():  # "inaccurate": polish returns None, the sequence drops out
         warnings.simplefilter("ignore", UserWarning)
         point = polish(system, task, coef, np.asarray(modes, dtype=bool), solver=solver)

@@ -33,6 +33,7 @@ from ._solvers import relative_gap as relative_gap
 from ._solvers import solve as solve
 from ._strategy import SolveStats as SolveStats
 from ._strategy import Stage as Stage
+from ._strategy import backed_off as backed_off
 from ._strategy import solve_along_modes as solve_along_modes
 from ._strategy import solve_miqp as solve_miqp
 from ._strategy import solve_with_feedback as solve_with_feedback

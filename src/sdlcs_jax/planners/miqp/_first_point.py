@@ -58,6 +58,9 @@ class ModeQP:
         self.coef = coef
         self.solver = solver
         self.count = 0
+        #: the cheapest feasible point solved so far, `(modes bytes, point)`: `point` of
+        #: those modes returns it without solving the same QP again
+        self._best: tuple[bytes, SolvedPoint] | None = None
 
     def solve(self, modes: np.ndarray) -> tuple[float, np.ndarray | None]:
         r"""`(cost, gradient)` of the QP for `modes` (`(inf, None)` where infeasible or not
@@ -75,7 +78,18 @@ class ModeQP:
                 return float("inf"), None
         if self.problem.status != cp.OPTIMAL or self.handles.u.value is None:
             return float("inf"), None
-        return float(self.problem.value), self._gradient()
+        cost = float(self.problem.value)
+        if self._best is None or cost < self._best[1].objective:
+            h = self.handles
+            point = SolvedPoint(
+                u=np.array(h.u.value),
+                x=np.array(h.x.value),
+                lam=np.array(h.lam.value),
+                z=np.asarray(modes, dtype=bool).copy(),
+                objective=cost,
+            )
+            self._best = (point.z.tobytes(), point)
+        return cost, self._gradient()
 
     def _gradient(self) -> np.ndarray | None:
         r"""$\partial J/\partial z = -\mu_\lambda M_\lambda
@@ -98,7 +112,11 @@ class ModeQP:
         return self.solve(modes)[0]
 
     def point(self, modes: np.ndarray) -> SolvedPoint | None:
-        """The QP's point for `modes` (None where infeasible)."""
+        """The QP's point for `modes` (None where infeasible); the cheapest point solved so
+        far is returned as it was solved, without a second solve."""
+        modes = np.asarray(modes, dtype=bool)
+        if self._best is not None and self._best[0] == modes.tobytes():
+            return self._best[1]
         cost = self.cost(modes)
         if not np.isfinite(cost):
             return None
@@ -170,6 +188,7 @@ def local_search(
     deadline: float,
     order: np.ndarray | None = None,
     on_improve: Callable[[float], None] | None = None,
+    grad: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, bool]:
     r"""A single-flip local search guided by the mode QP's multipliers.
 
@@ -181,13 +200,16 @@ def local_search(
     proves the modes a single-flip local optimum (to `PRUNE_TOL`), or when `deadline` (a
     `time.perf_counter()` value) passes. `on_improve(cost)` is called at each improvement.
     Without a gradient (a solver that gives no multipliers) every flip is a candidate.
+    `grad`: the gradient at `modes` where the caller has it (`ModeQP.solve`); else the QP
+    of `modes` is solved once more to get it.
     Returns `(modes, cost, proven)`: `proven` is True where the search ended because no
     candidate flip was left (a single-flip local optimum), False where the deadline cut it.
     """
     free = np.argwhere(coef.forced < 0)
     if order is None:
         order = np.zeros(modes.shape)
-    _, grad = qp.solve(modes) if np.isfinite(cost) else (cost, None)
+    if grad is None and np.isfinite(cost):
+        _, grad = qp.solve(modes)
     while time.perf_counter() < deadline:
         flip = 1.0 - 2.0 * modes[free[:, 0], free[:, 1]]
         if grad is None:
@@ -260,7 +282,7 @@ def first_point(
             continue
         modes, clarity = seed
         modes = np.where(forced >= 0, forced == 1, modes)
-        cost = qp.cost(modes)
+        cost, grad = qp.solve(modes)
         if np.isfinite(cost):
             record.update(seed=kind, beta=beta, seed_cost=cost, seed_time=time.perf_counter() - t0)
             break
@@ -276,7 +298,7 @@ def first_point(
             on_point(time.perf_counter() - t0, c)
 
     modes, cost, proven = local_search(
-        qp, coef, modes, cost, deadline, order=clarity, on_improve=improved
+        qp, coef, modes, cost, deadline, order=clarity, on_improve=improved, grad=grad
     )
     point = qp.point(modes)
     record.update(qps=qp.count, time=time.perf_counter() - t0, local_optimum=proven)

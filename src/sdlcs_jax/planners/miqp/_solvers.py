@@ -21,7 +21,15 @@ import numpy as np
 from ..._errors import PlanningError, SolverMissingError
 from ._scip import Progress, solve_scip
 
-__all__ = ["MIQP_SOLVERS", "SolveInfo", "check_solver", "relative_gap", "solve"]
+__all__ = [
+    "MIQP_SOLVERS",
+    "UNVERIFIED",
+    "SolveInfo",
+    "check_solver",
+    "relative_gap",
+    "scip_status",
+    "solve",
+]
 
 #: cvxpy solvers that take a mixed-integer QP (through SOC or a QP interface) -> pip package.
 MIQP_SOLVERS = {
@@ -123,15 +131,30 @@ def relative_gap(primal: float, dual: float) -> float:
     return float(diff / abs(primal)) if primal != 0 else float("inf")
 
 
-def _scip_status(model) -> tuple[str, float, int | None, float, float]:
-    """(plan status, relative gap, nodes, primal bound, dual bound) of a solved SCIP model."""
+#: the status of a concurrent SCIP solve that reported the gap limit (or optimality) while
+#: the dual bound it gives back does not prove `mip_gap`: after `solveConcurrent` SCIP's
+#: `getDualbound` is the main copy's stale bound, not the winning solver's
+UNVERIFIED = "gap_unverified"
+
+
+def scip_status(
+    model, mip_gap: float, *, concurrent: bool = False
+) -> tuple[str, float, int | None, float, float]:
+    """(plan status, relative gap, nodes, primal bound, dual bound) of a solved SCIP model.
+
+    After a concurrent solve (`concurrent`) "optimal" is kept only where the bound read back
+    proves the gap (`relative_gap` <= `mip_gap`); otherwise the status is `UNVERIFIED`.
+    """
     scip_status = model.getStatus()
     status = _SCIP_STATUS.get(scip_status, scip_status)
     nodes = int(model.getNNodes())
     if model.getNSols() == 0:
         return status, float("inf"), nodes, float("inf"), float(model.getDualbound())
     primal, dual = float(model.getPrimalbound()), float(model.getDualbound())
-    return status, relative_gap(primal, dual), nodes, primal, dual
+    gap = relative_gap(primal, dual)
+    if concurrent and status == "optimal" and not gap <= mip_gap:
+        status = UNVERIFIED
+    return status, gap, nodes, primal, dual
 
 
 def _generic_status(problem: cp.Problem, time_limit: float | None) -> str:
@@ -200,7 +223,7 @@ def solve(
             cuts=cuts,
             threads=threads,
         )
-        status, gap, nodes, _, dual = _scip_status(run.model)
+        status, gap, nodes, _, dual = scip_status(run.model, mip_gap, concurrent=threads > 1)
         return SolveInfo(
             status=status,
             gap=gap,
@@ -226,7 +249,11 @@ def solve(
             "ignore", message="Solution may be inaccurate", category=UserWarning
         )
         try:
-            problem.solve(solver=name, warm_start=warm, verbose=verbose, **kwargs)
+            if name == "CPLEX":
+                achieved = _solve_cplex(problem, warm=warm, verbose=verbose, options=kwargs)
+            else:
+                problem.solve(solver=name, warm_start=warm, verbose=verbose, **kwargs)
+                achieved = None
         except cp.error.SolverError as err:
             if time_limit is None:
                 raise PlanningError(f"{name} failed: {err}") from err
@@ -242,10 +269,42 @@ def solve(
     stats = problem.solver_stats
     solve_time = float(stats.solve_time) if stats and stats.solve_time is not None else wall
     status = _generic_status(problem, time_limit)
+    has_point = problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
+    if achieved is not None:  # CPLEX: the gap of its final incumbent and best bound
+        bound = achieved
+        gap = relative_gap(float(problem.value), bound) if has_point else float("inf")
+        return SolveInfo(
+            status=status,
+            gap=gap,
+            solve_time=solve_time,
+            solver=name,
+            dual_bound=bound,
+            has_point=has_point,
+        )
     return SolveInfo(
         status=status,
         gap=_generic_gap(problem, status, mip_gap),
         solve_time=solve_time,
         solver=name,
-        has_point=problem.status in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE),
+        has_point=has_point,
     )
+
+
+def _solve_cplex(
+    problem: cp.Problem, *, warm: bool, verbose: bool, options: dict[str, Any]
+) -> float | None:
+    """Solve with CPLEX through cvxpy's public chain (`get_problem_data`, `solve_via_data`,
+    `unpack_results`), which keeps CPLEX's model: its best bound (plus cvxpy's objective
+    offset), the problem's dual bound; None where CPLEX has none (e.g. no MIP solve ran).
+    cvxpy's `problem.solve` drops the model, so the achieved gap was not readable."""
+    data, chain, inverse = problem.get_problem_data(cp.CPLEX)
+    raw = chain.solve_via_data(problem, data, warm, verbose, options)
+    problem.unpack_results(raw, chain, inverse)
+    model = raw.get("model")
+    try:
+        bound = float(model.solution.MIP.get_best_objective())
+    except Exception:  # noqa: BLE001 - CPLEX raises its own error where no bound exists
+        return None
+    offset = float(inverse[-1].get("offset", 0.0)) if isinstance(inverse[-1], dict) else 0.0
+    bound += offset
+    return bound if np.isfinite(bound) and abs(bound) < 1e19 else None

@@ -43,7 +43,14 @@ from ._scip import Progress
 from ._solvers import SolveInfo, check_solver, relative_gap, solve
 from ._tighten import tighten
 
-__all__ = ["SolveStats", "Stage", "solve_along_modes", "solve_miqp", "solve_with_feedback"]
+__all__ = [
+    "SolveStats",
+    "Stage",
+    "backed_off",
+    "solve_along_modes",
+    "solve_miqp",
+    "solve_with_feedback",
+]
 
 
 class Stage(eqx.Module):
@@ -210,7 +217,7 @@ def solve_miqp(
         system, task, contact=settings.contact, Sigma_x=Sigma_x, allocation=settings.allocation
     )
     if input_backoff is not None:
-        coef = _backed_off(coef, np.asarray(input_backoff, dtype=np.float64))
+        coef = backed_off(coef, np.asarray(input_backoff, dtype=np.float64))
     diagnosis = precheck(system, task, coef=coef)
     if diagnosis.infeasible:
         raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")
@@ -310,8 +317,12 @@ def solve_miqp(
     )
 
 
-def _backed_off(coef: Coefficients, backoff: np.ndarray) -> Coefficients:
-    """The input bounds moved inwards by `backoff` (N, nu); an empty interval is infeasible."""
+def backed_off(coef: Coefficients, backoff: np.ndarray) -> Coefficients:
+    """The input bounds moved inwards by `backoff` (N, nu).
+
+    Raises:
+        InfeasibleError: an interval is left empty (the message names the step and input).
+    """
     lo, hi = coef.u_lo + backoff, coef.u_hi - backoff
     bad = np.argwhere(lo > hi)
     if bad.size:

@@ -293,6 +293,8 @@ def test_plan_unknown_system(capsys, tmp_path):
         (["--lambda-u", "1", "-2"], "--lambda-u", "expected a positive number, got -2"),
         (["--threads", "0"], "--threads", "expected a positive integer, got 0"),
         (["--first-point", "lp"], "--first-point", "invalid choice: 'lp'"),
+        (["--race", "erm"], "--race", "expected two or more different runs of solver, erm"),
+        (["--race", "erm,fast"], "--race", "expected two or more different runs of solver"),
     ],
 )
 def test_plan_bad_option_exit_2_one_line(capsys, tmp_path, extra, option, message):
@@ -384,6 +386,25 @@ def test_plan_first_point_and_threads_reach_the_planner(tmp_path, capsys):
     settings = load_plan(out).settings
     assert settings["first_point"] == "nominal" and settings["threads"] == 2
     assert settings["first_point_record"]["seed"] in ("nominal", "erm")
+
+
+def test_plan_race_reaches_the_planner(tmp_path, monkeypatch):
+    """Catches: --race parsed but not passed on, or passed where it is not asked for."""
+    import sdlcs_jax.planners as planners
+    from sdlcs_jax import PlanningError
+
+    seen: list[dict] = []
+
+    def fake(system, task, method, **options):
+        seen.append(options)
+        raise PlanningError("stop here")
+
+    monkeypatch.setattr(planners, "make_plan", fake)
+    argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(tmp_path / "r.json")]
+    assert main([*argv, "--race", "erm,nominal"]) == 1
+    assert main(argv) == 1
+    assert seen[0]["race"] == ("erm", "nominal") and "race" not in seen[1]
+    assert main([*argv, "--race", "erm,nominal", "--certify"]) == 2
 
 
 def test_plan_quiet_prints_nothing(capsys, tmp_path):

@@ -50,6 +50,14 @@ FEEDBACK_FORCES: tuple[FeedbackForces, ...] = get_args(FeedbackForces)
 FirstPoint = Literal["solver", "erm", "nominal"]
 FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
 
+#: The named runs of the MIQP planner's race (`MIQPSettings.race`): each a child process with
+#: its own first point ("solver", "erm", "nominal") and SCIP settings ("_optimality": SCIP's
+#: optimality emphasis; "_seed": another random seed); `planners/miqp/_race.py`.
+RaceRun = Literal[
+    "solver", "erm", "nominal", "erm_optimality", "nominal_optimality", "nominal_seed"
+]
+RACE_RUNS: tuple[RaceRun, ...] = get_args(RaceRun)
+
 #: How `certify` re-plans under calibrated back-offs: "miqp" (a time-limited MIQP started
 #: from the cheapest feasible candidate mode sequence) or "modes" (that sequence's convex QP).
 Replan = Literal["miqp", "modes"]

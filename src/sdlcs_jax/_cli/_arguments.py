@@ -159,6 +159,16 @@ def parser() -> argparse.ArgumentParser:
         help="SCIP threads: 1 (default), or N > 1 for SCIP's concurrent solve (N solvers race; "
         "miqpcc, nominal)",
     )
+    pl.add_argument(
+        "--race",
+        type=_race_arg,
+        default=None,
+        metavar="RUN,RUN",
+        help="race SCIP runs with different settings, each in its own process, on the same "
+        "MIQP; the first proof stops the others, the plan is the cheapest point of all with "
+        "the best bound of all (off by default; e.g. --race erm,nominal: the two first "
+        "points; runs: " + ", ".join(_race_runs()) + "; miqpcc, nominal; docs/planner.md)",
+    )
     pl.add_argument("--u-bound", type=positive_arg, default=None, help="override the input bound")
     pl.add_argument(
         "--lambda-u",
@@ -404,3 +414,21 @@ def parser() -> argparse.ArgumentParser:
     pp.add_argument("--time-limit", type=seconds_arg, default=60.0, help="per MIQP solve [s] (60)")
     pp.add_argument("--quiet", action="store_true", help="no line per plan written")
     return p
+
+
+def _race_runs() -> tuple[str, ...]:
+    from .._options import RACE_RUNS
+
+    return RACE_RUNS
+
+
+def _race_arg(text: str) -> tuple[str, ...]:
+    """`--race erm,nominal`: two or more different run names."""
+    runs = tuple(r.strip() for r in text.split(",") if r.strip())
+    bad = [r for r in runs if r not in _race_runs()]
+    if bad or len(runs) < 2 or len(set(runs)) != len(runs):
+        raise argparse.ArgumentTypeError(
+            f"expected two or more different runs of {', '.join(_race_runs())} separated "
+            f"by commas, got {text!r}"
+        )
+    return runs

@@ -51,6 +51,7 @@ def cmd_plan(args) -> int:
             feedback=args.feedback,
             first_point=args.first_point,
             threads=args.threads,
+            **({"race": args.race} if args.race else {}),
             verbose=args.verbose,
             **_plan_progress(args),
         )
@@ -81,6 +82,8 @@ def _certify_plan(args, system, task) -> int:
 
     if args.method != "miqpcc":
         raise UsageError("--certify: only --method miqpcc plans are calibrated and certified")
+    if args.race:
+        raise UsageError("--race: not with --certify (its MIQPs run in this process)")
     try:
         result = certify(
             system,

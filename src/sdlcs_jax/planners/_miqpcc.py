@@ -22,12 +22,14 @@ from .._options import (
     FEEDBACK_FORCES,
     FEEDBACK_MODES,
     FIRST_POINTS,
+    RACE_RUNS,
     SIGMA_X_MODES,
     Contact,
     Feedback,
     FeedbackForces,
     FirstPoint,
     Method,
+    RaceRun,
     SigmaX,
     check_choice,
 )
@@ -84,9 +86,18 @@ class MIQPSettings(eqx.Module):
             concurrent solve (`solveConcurrent`: that many differently set SCIP solvers race
             on copies of the problem and the first to finish wins; the other solvers ignore
             it). Same optimum where both are proven (docs/planner.md measures the time).
+            After a concurrent solve SCIP's dual bound read back can be stale: where it does
+            not prove `mip_gap` the status is "gap_unverified", not "optimal".
         progress: called while SCIP solves with a `miqp.Progress` (elapsed seconds of the
             current solve, incumbent cost, dual bound, gap) at each new incumbent and about
             every half second; None: nothing (the other solvers ignore it).
+        race: None (default: one solve) or two or more named runs (`RACE_RUNS`, e.g.
+            `("erm", "nominal")`), each solving this MIQP in its own process with its own
+            first point and SCIP settings; the first proof stops the others
+            (`planners/miqp/_race.py`). The plan is the cheapest point of all runs, its
+            bound the best of their bounds, "optimal" only where that gap is at most
+            `mip_gap`; `settings["race"]` records each run. SCIP only, `threads=1` per run;
+            each child pays a fresh process's start (imports, JAX compiles: a few seconds).
     """
 
     solver: str = "SCIP"
@@ -106,8 +117,13 @@ class MIQPSettings(eqx.Module):
     options: dict[str, Any] = eqx.field(default_factory=dict, converter=dict)
     progress: Callable[[Any], None] | None = None
     threads: int = 1
+    race: tuple[RaceRun, ...] | None = eqx.field(
+        default=None, converter=lambda r: None if r is None else tuple(r)
+    )
 
     def __check_init__(self):
+        if self.race is not None:
+            self._check_race()
         if isinstance(self.threads, bool) or not isinstance(self.threads, (int, np.integer)):
             raise TypeError(f"threads: expected a positive integer, got {self.threads!r}")
         if self.threads < 1:
@@ -138,6 +154,21 @@ class MIQPSettings(eqx.Module):
             raise TypeError(
                 f"warm_start: expected True, False or a Plan, got {type(self.warm_start)}"
             )
+
+    def _check_race(self) -> None:
+        race = self.race or ()
+        for run in race:
+            check_choice("race", run, RACE_RUNS)
+        if len(race) < 2 or len(set(race)) != len(race):
+            raise ValueError(
+                f"race: expected two or more different runs of {RACE_RUNS}, got {race!r}"
+            )
+        if self.solver != "SCIP" or self.threads != 1:
+            raise ValueError(
+                "race: SCIP runs with threads=1 each; expected solver 'SCIP', threads 1"
+            )
+        if isinstance(self.warm_start, Plan):
+            raise ValueError("race: a Plan as warm_start is not supported; give warm_start=True")
 
 
 #: The keyword names of `MIQPSettings` (the rest of a `plan_miqpcc` call goes to `options`).

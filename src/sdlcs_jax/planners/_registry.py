@@ -33,6 +33,7 @@ _APPLIES: dict[str, tuple[Method, ...]] = {
     "feedback": ("miqpcc",),
     "first_point": ("miqpcc", "nominal"),
     "threads": ("miqpcc", "nominal"),
+    "race": ("miqpcc", "nominal"),
     "beta": ("erm", "ccc"),
     "delta_z": ("ccc",),
 }
@@ -45,7 +46,7 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
         method: "miqpcc" (the paper's), "nominal", "erm" or "ccc".
         options: solver, time_limit, mip_gap (miqpcc, nominal); contact (miqpcc, nominal:
             "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); feedback (miqpcc:
-            "none" or "lqr", docs/feedback.md); first_point, threads (miqpcc, nominal:
+            "none" or "lqr", docs/feedback.md); first_point, threads, race (miqpcc, nominal:
             `MIQPSettings`); beta (erm, ccc); delta_z (ccc); verbose,
             progress (miqpcc, nominal). An option that does not apply to
             `method` is ignored, except a covariance model for the nominal plan.

@@ -1,7 +1,8 @@
 r"""The MIQP planners' layers (cvxpy), for those who build on them: the deterministic
 equivalent (`coefficients`), the Lemma-1 pre-check, bound tightening, the cvxpy problem
-(`build`), the solver adapter (`solve`), the point (`read_point`, `polish`, `retrieve`) and
-the strategy that runs them (`solve_miqp`).
+(`build`), the solver adapter (`solve`), the point (`read_point`, `polish`, `retrieve`),
+the strategy that runs them (`solve_miqp`) and the race's worker processes
+(`race_processes`, `shutdown_race_workers`; `MIQPSettings.race`).
 
 >>> from sdlcs_jax import systems
 >>> from sdlcs_jax.planners import miqp
@@ -25,6 +26,8 @@ from ._point import retrieve as retrieve
 from ._precheck import Diagnosis as Diagnosis
 from ._precheck import Finding as Finding
 from ._precheck import precheck as precheck
+from ._race import race_processes as race_processes
+from ._race import shutdown_race_workers as shutdown_race_workers
 from ._scip import Progress as Progress
 from ._solvers import MIQP_SOLVERS as MIQP_SOLVERS
 from ._solvers import SolveInfo as SolveInfo

@@ -209,6 +209,19 @@ def solve_miqp(
         input_backoff: `(N, nu)` non-negative margins taken off both input bounds (the
             deterministic equivalents of the input chance constraints of a feedback policy).
     """
+    if settings.race is not None:  # each run in its own process (`_race.py`)
+        from ._race import race_miqp
+
+        return race_miqp(
+            system,
+            task,
+            settings,
+            method=method,
+            Sigma_x=Sigma_x,
+            plan_system=plan_system,
+            plan_task=plan_task,
+            input_backoff=input_backoff,
+        )
     name = check_solver(settings.solver)
     t_start = time.perf_counter()
 

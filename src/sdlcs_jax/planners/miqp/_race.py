@@ -1,0 +1,498 @@
+r"""`race=(...)`: several SCIP runs with different settings, each in its own OS process, on
+the same MIQP; the first proof wins.
+
+Each run is a job for a worker process (`python -m sdlcs_jax.planners.miqp._race_child`)
+that builds the problem from plain data (`_problem_data`: numbers, arrays, option strings;
+no pickle, no plan file), runs `solve_miqp` with its run's settings (`RACE_SETTINGS`) and
+reports its progress and its plan as JSON lines. The workers are kept between races, idle
+and blocked on their stdin (a fresh process pays its imports and JAX compilations, a few
+seconds, once); `shutdown_race_workers` ends them, and they end with this process. The
+parent:
+
+- stops the race (SIGINT: SCIP ends its solve and the child still reports its point; SIGKILL
+  after `GRACE` seconds) as soon as one run proves its point within `mip_gap`, or the best
+  incumbent of all runs is within `mip_gap` of the best bound of all runs;
+- stops it at the time limit (each run has the MIQP's `time_limit`; the parent's own clock
+  allows `time_limit + SLACK` seconds for start-up, the first point and the tightening);
+- on its way out, whatever happened (a proof, the limit, a `KeyboardInterrupt`, an error),
+  kills every worker that has not reported the end of its job: none is left running a job
+  after the call (`race_processes`), and a worker dies with its parent in any case;
+- keeps the other runs' results when one run crashes; raises where every run failed.
+
+Reporting: the plan returned is the cheapest point of all runs; its lower bound is the
+largest of the runs' bounds (each is a valid bound on the same MIQP's optimum: the runs
+differ only in how they search, and a cost cutoff from an incumbent keeps every optimum),
+taken at the end of each run (the last bound a stopped or crashed run reported); its gap is
+`relative_gap(cost, bound)`, and the status is "optimal" only where that gap is at most
+`mip_gap`. `settings["race"]` records the runs, which one proved first (`winner`), which
+point is returned, and each run's status, cost, bound and seconds.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import dataclasses
+import itertools
+import json
+import math
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..._errors import InfeasibleError, NoIncumbentError, PlanningError
+from ..._lcs import SDLCS
+from ..._options import RaceRun
+from ..._plan import Plan
+from ..._task import Task
+from ._problem_data import allocation_data, system_data, task_data
+from ._scip import Progress
+from ._solvers import UNVERIFIED, relative_gap
+
+__all__ = [
+    "GRACE",
+    "RACE_SETTINGS",
+    "SLACK",
+    "race_processes",
+    "race_miqp",
+    "shutdown_race_workers",
+]
+
+#: what each named run changes in the MIQP's settings (everything else is the caller's)
+RACE_SETTINGS: dict[str, dict[str, Any]] = {
+    "solver": {"first_point": "solver"},
+    "erm": {"first_point": "erm"},
+    "nominal": {"first_point": "nominal"},
+    "erm_optimality": {"first_point": "erm", "scip_emphasis": "optimality"},
+    "nominal_optimality": {"first_point": "nominal", "scip_emphasis": "optimality"},
+    "nominal_seed": {"first_point": "nominal", "scip_params": {"randomization/randomseedshift": 7}},
+}
+
+#: seconds a stopped child has to report its point before it is killed
+GRACE = 2.0
+#: seconds the parent allows beyond `time_limit` (a child's start-up, first point, LPs)
+SLACK = 30.0
+
+#: every worker process of this process's races: busy ones and idle ones waiting for a job
+_WORKERS: dict[int, _Worker] = {}
+
+
+class _Worker:
+    """A child process that solves one job at a time (`_race_child`); kept between races
+    (idle, blocked on its stdin) so that its imports and JAX compilations are paid once."""
+
+    def __init__(self, verbose: bool):
+        root = str(Path(__file__).resolve().parents[3])  # the directory holding sdlcs_jax
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
+        env["SDLCS_RACE_PARENT"] = str(os.getpid())
+        env["JAX_PLATFORMS"] = "cpu"  # the planner's arithmetic is on the host: no GPU each
+        self.verbose = verbose
+        self.log = None if verbose else tempfile.TemporaryFile()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sdlcs_jax.planners.miqp._race_child"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self.log,
+            env=env,
+        )
+        self.busy: str | None = None  # the run it is solving
+        self.buffer = b""
+        _WORKERS[self.proc.pid] = self
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def start(self, ident: int, run: str, job: dict[str, Any]) -> None:
+        if self.log is not None:  # the log of this job only (its tail names a crash)
+            self.log.seek(0)
+            self.log.truncate()
+        self.busy, self.buffer = run, b""
+        assert self.proc.stdin is not None
+        self.proc.stdin.write((json.dumps({**job, "job": ident}) + "\n").encode())
+        self.proc.stdin.flush()
+
+    def messages(self, chunk: bytes, ident: int) -> list[dict[str, Any]]:
+        self.buffer += chunk
+        *lines, self.buffer = self.buffer.split(b"\n")
+        out = [json.loads(line) for line in lines if line.strip()]
+        return [m for m in out if m.get("job") == ident]  # not a late line of an earlier job
+
+    def log_tail(self) -> str:
+        if self.log is None:
+            return ""
+        try:
+            self.log.flush()
+            self.log.seek(0)
+            text = self.log.read().decode("utf-8", "replace").strip()
+        except (OSError, ValueError):
+            return ""
+        return text.splitlines()[-1] if text else ""
+
+    def signal(self, sig: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            self.proc.send_signal(sig)
+
+    def end(self) -> None:
+        """Kill the process and wait for it."""
+        if self.alive:
+            self.signal(signal.SIGKILL)
+        with contextlib.suppress(Exception):
+            self.proc.wait(timeout=10)
+        for stream in (self.proc.stdin, self.proc.stdout, self.log):
+            with contextlib.suppress(Exception):
+                if stream is not None:
+                    stream.close()
+        _WORKERS.pop(self.proc.pid, None)
+
+
+def race_processes() -> dict[int, str | None]:
+    """The race worker processes alive now, pid -> the run each is solving (None: idle,
+    waiting for the next race; `shutdown_race_workers` ends those)."""
+    return {pid: w.busy for pid, w in _WORKERS.items() if w.alive}
+
+
+def shutdown_race_workers() -> None:
+    """End every idle race worker (they end with this process in any case)."""
+    for worker in list(_WORKERS.values()):
+        if worker.busy is None:
+            worker.end()
+
+
+def _end_all() -> None:
+    for worker in list(_WORKERS.values()):
+        worker.end()
+
+
+atexit.register(_end_all)
+
+
+def _workers(count: int, verbose: bool) -> list[_Worker]:
+    """`count` idle workers: the pool's first, new ones for the rest."""
+    idle = [w for w in _WORKERS.values() if w.busy is None and w.verbose == verbose]
+    for w in idle:
+        if not w.alive:
+            w.end()
+    idle = [w for w in idle if w.alive][:count]
+    return idle + [_Worker(verbose) for _ in range(count - len(idle))]
+
+
+_JOBS = itertools.count(1)
+
+
+@dataclasses.dataclass
+class _Child:
+    """One run of a race: its worker and what it has reported."""
+
+    run: str
+    worker: _Worker
+    job: int
+    started: float
+    incumbent: float = math.inf
+    bound: float = -math.inf
+    result: dict[str, Any] | None = None
+    error: tuple[str, str, tuple[str, ...]] | None = None
+    ended: float | None = None
+    stopped: bool = False
+    killed: bool = False
+
+    @property
+    def open(self) -> bool:
+        return self.ended is None
+
+
+def _release(children: list[_Child]) -> None:
+    """Back to the pool: each worker whose job ended with its report; every other one is
+    killed (it crashed, did not stop in time, or the race was left by an exception)."""
+    for child in children:
+        w = child.worker
+        if child.open or child.killed or not w.alive:
+            w.end()
+        else:
+            w.busy = None
+
+
+def _run_settings(settings, run: str) -> dict[str, Any]:
+    """The child's `MIQPSettings` fields as plain data: the caller's, with `run`'s changes."""
+    change = dict(RACE_SETTINGS[run])
+    options = dict(settings.options)
+    if "scip_emphasis" in change:
+        options["scip_emphasis"] = change.pop("scip_emphasis")
+    if "scip_params" in change:
+        options["scip_params"] = {**options.get("scip_params", {}), **change.pop("scip_params")}
+    fields = {
+        "solver": settings.solver,
+        "time_limit": settings.time_limit,
+        "mip_gap": settings.mip_gap,
+        "tighten": settings.tighten,
+        "tighten_rounds": settings.tighten_rounds,
+        "warm_start": settings.warm_start,
+        "warm_start_time": settings.warm_start_time,
+        "first_point": settings.first_point,
+        "first_point_time": settings.first_point_time,
+        "conflict_cuts": settings.conflict_cuts,
+        "contact": settings.contact,
+        "polish": settings.polish,
+        "verbose": settings.verbose,
+        "allocation": allocation_data(settings.allocation),
+        "options": options,
+        "threads": 1,
+    }
+    fields.update(change)
+    return fields
+
+
+def race_miqp(
+    system: SDLCS,
+    task: Task,
+    settings,
+    *,
+    method: str,
+    Sigma_x: np.ndarray | None = None,
+    plan_system: SDLCS | None = None,
+    plan_task: Task | None = None,
+    input_backoff: np.ndarray | None = None,
+) -> Plan:
+    """`solve_miqp` as a race of the runs `settings.race` (module docstring).
+
+    Raises:
+        InfeasibleError: a run proved the MIQPCC infeasible.
+        NoIncumbentError: no run found a point (each reached the limit without one).
+        PlanningError: every run failed otherwise (the message lists each run's failure).
+    """
+    runs: tuple[RaceRun, ...] = tuple(settings.race)
+    base = {
+        "system": system_data(system),
+        "task": task_data(task),
+        "method": method,
+        "Sigma_x": None if Sigma_x is None else np.asarray(Sigma_x, np.float64).tolist(),
+        "input_backoff": (
+            None if input_backoff is None else np.asarray(input_backoff, np.float64).tolist()
+        ),
+    }
+    jobs = {run: {**base, "settings": _run_settings(settings, run)} for run in runs}
+    for run, job in jobs.items():
+        try:
+            json.dumps(job, allow_nan=True)
+        except (TypeError, ValueError) as err:
+            raise ValueError(
+                f"race: the settings of run {run!r} are not plain data ({err}); give "
+                "`options` as numbers and strings"
+            ) from None
+    t0 = time.perf_counter()
+    children: list[_Child] = []
+    try:
+        for run, worker in zip(runs, _workers(len(runs), settings.verbose), strict=True):
+            ident = next(_JOBS)
+            children.append(_Child(run, worker, ident, time.perf_counter()))
+            worker.start(ident, run, jobs[run])
+        winner = _wait(children, settings, t0)
+    finally:
+        _release(children)
+    return _combined(
+        children, winner, settings, t0, method, plan_system or system, plan_task or task
+    )
+
+
+def _wait(children: list[_Child], settings, t0: float) -> str | None:
+    """Read the children's reports until every one has ended; stop them at the first proof
+    or the limit. Returns the run that proved first (None: no proof)."""
+    limit = settings.time_limit
+    deadline = None if limit is None else t0 + limit + SLACK + 2 * settings.first_point_time
+    mip_gap = settings.mip_gap
+    winner: str | None = None
+    stopping: float | None = None
+    sel = selectors.DefaultSelector()
+    for child in children:
+        assert child.worker.proc.stdout is not None
+        sel.register(child.worker.proc.stdout, selectors.EVENT_READ, child)
+    last_report: tuple[float, float] | None = None
+    while any(c.open for c in children):
+        for key, _ in sel.select(timeout=0.2):
+            child = key.data
+            chunk = os.read(key.fd, 1 << 16)
+            if not chunk:  # the process ended before its report: a crash (or our kill)
+                sel.unregister(key.fileobj)
+                child.ended = time.perf_counter()
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    child.worker.proc.wait(timeout=5)
+                code = child.worker.proc.returncode
+                tail = child.worker.log_tail()
+                if child.killed:
+                    child.error = ("killed", f"not stopped within {GRACE} s of the stop", ())
+                else:
+                    child.error = (
+                        "crashed",
+                        f"the child process ended with status {code}"
+                        + (f" ({tail})" if tail else ""),
+                        (),
+                    )
+                continue
+            for message in child.worker.messages(chunk, child.job):
+                if "progress" in message:
+                    _, incumbent, bound = message["progress"]
+                    child.incumbent = min(child.incumbent, float(incumbent))
+                    child.bound = max(child.bound, float(bound))
+                    continue
+                if "result" in message:
+                    child.result = message["result"]
+                    if winner is None and child.result["status"] == "optimal":
+                        winner = child.run
+                elif "error" in message:
+                    e = message["error"]
+                    kind = "stopped" if e["type"] == "KeyboardInterrupt" else e["type"]
+                    child.error = (kind, e["message"], tuple(e.get("diagnosis", ())))
+                child.ended = time.perf_counter()
+                sel.unregister(key.fileobj)
+                break
+        incumbent = min((_incumbent(c) for c in children), default=math.inf)
+        bound = max((_bound(c) for c in children), default=-math.inf)
+        if settings.progress is not None and (incumbent, bound) != last_report:
+            last_report = (incumbent, bound)
+            lower = max(bound, 0.0)
+            settings.progress(
+                Progress(time.perf_counter() - t0, incumbent, bound, relative_gap(incumbent, lower))
+            )
+        now = time.perf_counter()
+        if stopping is None:
+            proven = winner is not None or relative_gap(incumbent, max(bound, 0.0)) <= mip_gap
+            infeasible = any(c.error and c.error[0] == "InfeasibleError" for c in children)
+            if proven or infeasible or (deadline is not None and now >= deadline):
+                stopping = now
+                for child in children:
+                    if child.open:
+                        child.stopped = True
+                        child.worker.signal(signal.SIGINT)
+        elif now - stopping >= GRACE:
+            for child in children:
+                if child.open and not child.killed:
+                    child.killed = True
+                    child.worker.signal(signal.SIGKILL)
+    sel.close()
+    return winner
+
+
+def _incumbent(child: _Child) -> float:
+    if child.result is not None:
+        return min(child.incumbent, float(child.result["objective"]))
+    return child.incumbent
+
+
+def _final_bound(result: dict[str, Any]) -> float | None:
+    """A finished run's final dual bound (None: SCIP had none, its +-1e20)."""
+    final = result["settings"].get("dual_bound")
+    return None if final is None or not abs(final) < 1e19 else float(final)
+
+
+def _bound(child: _Child) -> float:
+    """The child's last lower bound: its final dual bound where it finished."""
+    final = None if child.result is None else _final_bound(child.result)
+    return child.bound if final is None else max(child.bound, final)
+
+
+def _failure(children: list[_Child]) -> PlanningError:
+    errors = [c.error for c in children if c.error is not None]
+    lines = "; ".join(f"{c.run}: {c.error[0]}: {c.error[1]}" for c in children if c.error)
+    kinds = {e[0] for e in errors}
+    if kinds == {"NoIncumbentError"}:
+        return NoIncumbentError(f"race: no run found a feasible point ({lines})")
+    return PlanningError(f"race: every run failed ({lines})")
+
+
+def _combined(
+    children: list[_Child],
+    winner: str | None,
+    settings,
+    t0: float,
+    method: str,
+    system: SDLCS,
+    task: Task,
+) -> Plan:
+    infeasible = [c for c in children if c.error and c.error[0] == "InfeasibleError"]
+    if infeasible:
+        c = infeasible[0]
+        assert c.error is not None
+        raise InfeasibleError(f"race (run {c.run}): {c.error[1]}", diagnosis=c.error[2])
+    done = [c for c in children if c.result is not None]
+    if not done:
+        raise _failure(children)
+    best = min(done, key=lambda c: float(c.result["objective"]))  # type: ignore[index]
+    r = best.result
+    assert r is not None
+    objective = float(r["objective"])
+    bounds = [b for b in (_bound(c) for c in children) if math.isfinite(b)]
+    bound = max(bounds) if bounds else None
+    if bound is None:
+        gap = float(r["gap"])
+    else:
+        gap = relative_gap(objective, max(min(bound, objective), 0.0))
+    if gap <= settings.mip_gap:
+        status = "optimal"
+    elif r["status"] == "optimal":
+        status = UNVERIFIED  # the run's own check passed; the bound read back does not prove it
+    else:
+        status = r["status"]
+    wall = time.perf_counter() - t0
+    record = dict(r["settings"])
+    record["dual_bound"] = bound
+    record["planner_time"] = wall
+    record["race"] = {
+        "runs": [c.run for c in children],
+        "winner": winner,
+        "returned": best.run,
+        "time": wall,
+        "results": [_run_record(c, t0) for c in children],
+    }
+    return Plan(
+        system=system,
+        task=task,
+        method=method,  # type: ignore[arg-type]
+        u=r["u"],
+        x=r["x"],
+        lam=r["lam"],
+        z=r["z"],
+        Sigma_x=r["Sigma_x"],
+        psi=r["psi"],
+        objective=objective,
+        status=status,
+        gap=gap,
+        solve_time=float(r["solve_time"]),
+        solver=r["solver"],
+        settings=record,
+    )
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _run_record(child: _Child, t0: float) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "run": child.run,
+        "stopped": child.stopped,
+        "wall_time": None if child.ended is None else child.ended - t0,
+        "bound": _finite(_bound(child)),
+    }
+    if child.result is not None:
+        r = child.result
+        out.update(
+            status=r["status"],
+            objective=float(r["objective"]),
+            gap=_finite(float(r["gap"])) if _final_bound(r) is not None else None,
+            solve_time=float(r["solve_time"]),
+            planner_time=r["settings"].get("planner_time"),
+        )
+    else:
+        assert child.error is not None or child.stopped
+        kind, message = child.error[:2] if child.error else ("stopped", "")
+        out.update(status=kind, message=message, incumbent=_finite(child.incumbent))
+    return out

@@ -1,0 +1,257 @@
+"""`race=(...)` (planners/miqp/_race.py): SCIP runs in child processes, the first proof wins.
+
+The workers are shared by the tests of this module (kept between races) and ended at its
+end; the tests that kill workers come last, so that only they pay fresh processes.
+"""
+
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from sdlcs_jax import PlanningError, load_plan, systems
+from sdlcs_jax._lcs import affine_copy
+from sdlcs_jax._options import RACE_RUNS
+from sdlcs_jax.planners import MIQPSettings, plan_miqpcc
+from sdlcs_jax.planners.miqp import relative_gap
+from sdlcs_jax.planners.miqp._problem_data import (
+    system_data,
+    system_from_data,
+    task_data,
+    task_from_data,
+)
+from sdlcs_jax.planners.miqp._race import (
+    RACE_SETTINGS,
+    _Child,
+    _combined,
+    race_processes,
+    shutdown_race_workers,
+)
+
+STORED = "verify/plans/cartpole_softwalls_miqpcc_d0.5.json"  # proven optimal (gap <= 1e-5)
+RUNS = ("erm", "nominal")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def workers():
+    yield
+    shutdown_race_workers()
+    assert race_processes() == {}
+
+
+def _gone(pid: int) -> bool:
+    """The process no longer exists (killed and reaped: not even a zombie)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _busy() -> dict:
+    return {pid: run for pid, run in race_processes().items() if run is not None}
+
+
+def test_problem_data_round_trip():
+    """The plain data of a benchmark system (by name) and of a custom one (its affine
+    copy, not a registry model), and of a task with infinite bounds and step lists, rebuild
+    the same arrays exactly.
+
+    Catches: a field dropped or reordered, an infinite bound lost in JSON, a custom model
+    sent by name (it would not rebuild: the check of the nominal matrices fails).
+    """
+    import json
+
+    system, task = systems.get("cartpole_softwalls", 0.1)
+    task = task.replace(u_max=np.full(system.nu, np.inf))
+    for s in (system, affine_copy(system)):
+        data = json.loads(json.dumps(system_data(s)))
+        assert data["kind"] == ("benchmark" if s is system else "affine")
+        back = system_from_data(data)
+        for name, m in s.nominal.as_dict().items():
+            assert np.array_equal(np.asarray(back.nominal.as_dict()[name]), np.asarray(m))
+        for p, d in s.sensitivities().items():
+            for f, m in d.as_dict().items():
+                assert np.array_equal(
+                    np.asarray(back.sensitivities()[p].as_dict()[f]), np.asarray(m)
+                )
+        assert np.array_equal(np.asarray(back.W), np.asarray(s.W))
+        assert back.param_std == s.param_std and back.contact_names == s.contact_names
+    t = task_from_data(json.loads(json.dumps(task_data(task))))
+    for f in ("x0", "Sigma0", "Q", "R", "u_min", "u_max", "lambda_u"):
+        assert np.array_equal(np.asarray(getattr(t, f)), np.asarray(getattr(task, f))), f
+    assert t.constraints == task.constraints
+    assert (t.horizon, t.delta, t.epsilon, t.big_m, t.sigma_y) == (
+        task.horizon,
+        task.delta,
+        task.epsilon,
+        task.big_m,
+        task.sigma_y,
+    )
+
+
+def test_race_settings_are_checked():
+    assert set(RACE_SETTINGS) == set(RACE_RUNS)
+    assert MIQPSettings().race is None
+    assert MIQPSettings(race=["erm", "nominal"]).race == ("erm", "nominal")
+    with pytest.raises(ValueError, match="race: expected two or more different runs"):
+        MIQPSettings(race=("erm",))
+    with pytest.raises(ValueError, match="race: expected two or more different runs"):
+        MIQPSettings(race=("erm", "erm"))
+    with pytest.raises(ValueError, match=r"race: expected one of \('solver'"):
+        MIQPSettings(race=("erm", "fast"))
+    with pytest.raises(ValueError, match="race: SCIP runs with threads=1"):
+        MIQPSettings(race=RUNS, threads=2)
+
+
+def _child(run: str, *, objective=None, status="time_limit", bound=-math.inf, final=None):
+    c = _Child(run, worker=None, job=0, started=0.0, bound=bound)  # type: ignore[arg-type]
+    c.ended = 1.0
+    if objective is None:
+        c.error, c.stopped = ("stopped", "stopped", ()), True
+        return c
+    system, task = systems.get("cartpole_softwalls", 0.5)
+    plan = load_plan(STORED)
+    c.result = {
+        "u": np.asarray(plan.u).tolist(),
+        "x": np.asarray(plan.x).tolist(),
+        "lam": np.asarray(plan.lam).tolist(),
+        "z": np.asarray(plan.z).tolist(),
+        "Sigma_x": np.asarray(plan.Sigma_x).tolist(),
+        "psi": np.asarray(plan.psi).tolist(),
+        "objective": objective,
+        "status": status,
+        "gap": 0.5,
+        "solve_time": 1.0,
+        "solver": "SCIP",
+        "settings": {"dual_bound": final, "planner_time": 1.0},
+    }
+    return c
+
+
+@pytest.mark.parametrize(
+    "other_bound, status", [(0.99995, "optimal"), (0.995, "time_limit"), (-math.inf, "time_limit")]
+)
+def test_combined_report_takes_the_best_bound_of_all_runs(other_bound, status):
+    """The returned point is the cheapest; its bound is the largest of every run's bound
+    (a stopped run's last reported one included); "optimal" exactly where that gap is at
+    most mip_gap; the record names the returned run and each run's status.
+
+    Catches: the returned run's own bound used (gap 1e-2: never optimal), the winner's
+    status copied, the cheaper point not returned.
+    """
+    system, task = systems.get("cartpole_softwalls", 0.5)
+    a = _child("erm", objective=1.0, final=0.99)
+    b = _child("nominal", objective=1.02, final=0.98)
+    c = _child("nominal_seed", bound=other_bound)  # stopped before its report
+    plan = _combined([a, b, c], None, MIQPSettings(race=RUNS), 0.0, "miqpcc", system, task)
+    bound = max(0.99, other_bound)
+    assert plan.objective == 1.0 and plan.settings["dual_bound"] == bound
+    assert plan.gap == pytest.approx(relative_gap(1.0, bound), rel=1e-12)
+    assert plan.status == status
+    record = plan.settings["race"]
+    assert record["returned"] == "erm" and record["winner"] is None
+    assert [r["status"] for r in record["results"]] == ["time_limit", "time_limit", "stopped"]
+
+
+def test_race_proves_the_stored_optimum_and_stops_the_other_run():
+    """Both runs race on the cartpole: the plan is the stored proven optimum (1e-6), its gap
+    is recomputed from the recorded bound, the record names the winner and both runs'
+    times, and afterwards no worker is busy (the other run was stopped, or had ended).
+
+    Catches: a child solving another problem (another optimum), a bound or status copied
+    from the wrong run, a loser left running after the proof.
+    """
+    system, task = systems.get("cartpole_softwalls", 0.5)
+    plan = plan_miqpcc(system, task, time_limit=30, race=RUNS)
+    optimum = load_plan(STORED).objective
+    assert plan.status == "optimal" and abs(plan.objective - optimum) <= 1e-6 * optimum
+    bound = plan.settings["dual_bound"]
+    assert plan.gap == relative_gap(plan.objective, max(min(bound, plan.objective), 0.0))
+    assert plan.gap <= 1e-4
+    record = plan.settings["race"]
+    assert list(record["runs"]) == list(RUNS) and record["winner"] in RUNS
+    assert [r["run"] for r in record["results"]] == list(RUNS)
+    assert all(r["wall_time"] is not None for r in record["results"])
+    assert bound == max(r["bound"] for r in record["results"] if r["bound"] is not None)
+    assert _busy() == {}
+
+
+def test_time_limit_ends_both_runs_with_an_honest_gap():
+    """The sliding box is not proven in 2 s: both runs end at the limit, the status is not
+    "optimal", the bound is the larger of the two runs' and the gap is computed from it.
+
+    Catches: "optimal" reported from one run's own check, the race waiting past the limit.
+    """
+    system, task = systems.get("sliding_box", 0.5)
+    plan = plan_miqpcc(system, task, time_limit=2.0, race=RUNS)
+    assert plan.status == "time_limit" and plan.gap > 1e-4
+    results = plan.settings["race"]["results"]
+    assert all(r["status"] == "time_limit" for r in results)
+    bounds = [r["bound"] for r in results if r["bound"] is not None]
+    assert plan.settings["dual_bound"] == max(bounds)
+    assert plan.gap == pytest.approx(relative_gap(plan.objective, max(bounds)), rel=1e-12)
+    assert plan.settings["race"]["time"] < 2.0 + 30
+    assert _busy() == {}
+
+
+def test_keyboard_interrupt_leaves_no_child_running():
+    """A KeyboardInterrupt in the parent (raised by its progress callback) propagates, and
+    the workers that were solving are killed and reaped.
+
+    Catches: children left running (orphans) after an exception in the parent.
+    """
+    system, task = systems.get("cartpole_softwalls", 0.2)
+    seen: list[int] = []
+
+    def interrupt(_progress) -> None:
+        seen.extend(_busy())
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        plan_miqpcc(system, task, time_limit=30, race=RUNS, progress=interrupt)
+    assert len(seen) == 2 and all(_gone(pid) for pid in seen)
+    assert _busy() == {}
+
+
+def test_a_crashed_child_does_not_lose_the_other_result():
+    """One child is killed (SIGKILL) at the race's first progress report: the other run's
+    result is returned (the stored optimum), the record says the killed run crashed, and
+    the dead worker is reaped and not reused.
+
+    Catches: a crash that raises or hangs, a dead worker kept in the pool.
+    """
+    system, task = systems.get("cartpole_softwalls", 0.5)
+    killed: list[int] = []
+
+    def kill_erm(_progress) -> None:
+        if not killed:
+            pid = next(p for p, run in _busy().items() if run == "erm")
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    plan = plan_miqpcc(system, task, time_limit=30, race=RUNS, progress=kill_erm)
+    optimum = load_plan(STORED).objective
+    assert abs(plan.objective - optimum) <= 1e-6 * optimum and plan.status == "optimal"
+    results = {r["run"]: r for r in plan.settings["race"]["results"]}
+    assert results["erm"]["status"] == "crashed" and "status -9" in results["erm"]["message"]
+    assert plan.settings["race"]["returned"] == "nominal"
+    assert _gone(killed[0]) and killed[0] not in race_processes()
+
+
+def test_every_child_crashing_is_a_clear_error():
+    """Both children killed: a PlanningError that names each run and what happened.
+
+    Catches: a race that returns nothing, hangs, or hides which runs failed.
+    """
+    system, task = systems.get("cartpole_softwalls", 0.5)
+
+    def kill_all(_progress) -> None:
+        for pid in _busy():
+            os.kill(pid, signal.SIGKILL)
+
+    with pytest.raises(PlanningError, match=r"race: every run failed \(erm: crashed: .*nominal"):
+        plan_miqpcc(system, task, time_limit=30, race=RUNS, progress=kill_all)
+    assert _busy() == {}

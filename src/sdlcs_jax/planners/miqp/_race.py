@@ -6,8 +6,8 @@ that builds the problem from plain data (`_problem_data`: numbers, arrays, optio
 no pickle, no plan file), runs `solve_miqp` with its run's settings (`RACE_SETTINGS`) and
 reports its progress and its plan as JSON lines. The workers are kept between races, idle
 and blocked on their stdin (a fresh process pays its imports and JAX compilations, a few
-seconds, once); `shutdown_race_workers` ends them, and they end with this process. The
-parent:
+seconds, once; `_race_pool.py`); `shutdown_race_workers` ends them, and they end with this
+process. The parent:
 
 - stops the race (SIGINT: SCIP ends its solve and the child still reports its point; SIGKILL
   after `GRACE` seconds) as soon as one run proves its point within `mip_gap`, or the best
@@ -30,20 +30,15 @@ point is returned, and each run's status, cost, bound and seconds.
 
 from __future__ import annotations
 
-import atexit
 import contextlib
 import dataclasses
-import itertools
 import json
 import math
 import os
 import selectors
 import signal
 import subprocess
-import sys
-import tempfile
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -54,6 +49,7 @@ from ..._options import RaceRun
 from ..._plan import Plan
 from ..._task import Task
 from ._problem_data import allocation_data, system_data, task_data
+from ._race_pool import JOBS, Worker, race_processes, shutdown_race_workers, workers
 from ._scip import Progress
 from ._solvers import UNVERIFIED, relative_gap
 
@@ -81,120 +77,13 @@ GRACE = 2.0
 #: seconds the parent allows beyond `time_limit` (a child's start-up, first point, LPs)
 SLACK = 30.0
 
-#: every worker process of this process's races: busy ones and idle ones waiting for a job
-_WORKERS: dict[int, _Worker] = {}
-
-
-class _Worker:
-    """A child process that solves one job at a time (`_race_child`); kept between races
-    (idle, blocked on its stdin) so that its imports and JAX compilations are paid once."""
-
-    def __init__(self, verbose: bool):
-        root = str(Path(__file__).resolve().parents[3])  # the directory holding sdlcs_jax
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-        env["SDLCS_RACE_PARENT"] = str(os.getpid())
-        env["JAX_PLATFORMS"] = "cpu"  # the planner's arithmetic is on the host: no GPU each
-        self.verbose = verbose
-        self.log = None if verbose else tempfile.TemporaryFile()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sdlcs_jax.planners.miqp._race_child"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=self.log,
-            env=env,
-        )
-        self.busy: str | None = None  # the run it is solving
-        self.buffer = b""
-        _WORKERS[self.proc.pid] = self
-
-    @property
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def start(self, ident: int, run: str, job: dict[str, Any]) -> None:
-        if self.log is not None:  # the log of this job only (its tail names a crash)
-            self.log.seek(0)
-            self.log.truncate()
-        self.busy, self.buffer = run, b""
-        assert self.proc.stdin is not None
-        self.proc.stdin.write((json.dumps({**job, "job": ident}) + "\n").encode())
-        self.proc.stdin.flush()
-
-    def messages(self, chunk: bytes, ident: int) -> list[dict[str, Any]]:
-        self.buffer += chunk
-        *lines, self.buffer = self.buffer.split(b"\n")
-        out = [json.loads(line) for line in lines if line.strip()]
-        return [m for m in out if m.get("job") == ident]  # not a late line of an earlier job
-
-    def log_tail(self) -> str:
-        if self.log is None:
-            return ""
-        try:
-            self.log.flush()
-            self.log.seek(0)
-            text = self.log.read().decode("utf-8", "replace").strip()
-        except (OSError, ValueError):
-            return ""
-        return text.splitlines()[-1] if text else ""
-
-    def signal(self, sig: int) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            self.proc.send_signal(sig)
-
-    def end(self) -> None:
-        """Kill the process and wait for it."""
-        if self.alive:
-            self.signal(signal.SIGKILL)
-        with contextlib.suppress(Exception):
-            self.proc.wait(timeout=10)
-        for stream in (self.proc.stdin, self.proc.stdout, self.log):
-            with contextlib.suppress(Exception):
-                if stream is not None:
-                    stream.close()
-        _WORKERS.pop(self.proc.pid, None)
-
-
-def race_processes() -> dict[int, str | None]:
-    """The race worker processes alive now, pid -> the run each is solving (None: idle,
-    waiting for the next race; `shutdown_race_workers` ends those)."""
-    return {pid: w.busy for pid, w in _WORKERS.items() if w.alive}
-
-
-def shutdown_race_workers() -> None:
-    """End every idle race worker (they end with this process in any case)."""
-    for worker in list(_WORKERS.values()):
-        if worker.busy is None:
-            worker.end()
-
-
-def _end_all() -> None:
-    for worker in list(_WORKERS.values()):
-        worker.end()
-
-
-atexit.register(_end_all)
-
-
-def _workers(count: int, verbose: bool) -> list[_Worker]:
-    """`count` idle workers: the pool's first, new ones for the rest."""
-    idle = [w for w in _WORKERS.values() if w.busy is None and w.verbose == verbose]
-    for w in idle:
-        if not w.alive:
-            w.end()
-    idle = [w for w in idle if w.alive][:count]
-    return idle + [_Worker(verbose) for _ in range(count - len(idle))]
-
-
-_JOBS = itertools.count(1)
-
 
 @dataclasses.dataclass
 class _Child:
     """One run of a race: its worker and what it has reported."""
 
     run: str
-    worker: _Worker
+    worker: Worker
     job: int
     started: float
     incumbent: float = math.inf
@@ -291,8 +180,8 @@ def race_miqp(
     t0 = time.perf_counter()
     children: list[_Child] = []
     try:
-        for run, worker in zip(runs, _workers(len(runs), settings.verbose), strict=True):
-            ident = next(_JOBS)
+        for run, worker in zip(runs, workers(len(runs), settings.verbose), strict=True):
+            ident = next(JOBS)
             children.append(_Child(run, worker, ident, time.perf_counter()))
             worker.start(ident, run, jobs[run])
         winner = _wait(children, settings, t0)

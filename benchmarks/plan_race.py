@@ -6,7 +6,7 @@ point within 1 % of the best known optimum, and the gap at 10 s (best incumbent 
 best bound reported by then). The variants of one problem alternate their order (each
 problem starts with the next one), and the load average is recorded at each run: the
 machine is shared, so compare ratios within this run only. Writes the key "full" (or
-"quick") of benchmarks/results/plan_race.json. Usage:
+"quick", or `--key`) of benchmarks/results/plan_race.json. Usage:
 
     python benchmarks/plan_race.py [--time-limit 10] [--baseline nominal]
                                    [--pairs erm,nominal nominal,nominal_optimality] [--quick]
@@ -125,6 +125,7 @@ def main(argv=None) -> int:
     parser.add_argument("--pairs", nargs="+", default=["erm,nominal"])
     parser.add_argument("--systems", nargs="*", default=None)
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--key", default=None, help="the JSON key (default: full or quick)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/plan_race.json")
     args = parser.parse_args(argv)
     names = args.systems or systems.names()
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
                 pass
     start = time.perf_counter()
     rows: list[dict] = []
-    key = "quick" if args.quick else "full"
+    key = args.key or ("quick" if args.quick else "full")
 
     def save(complete: bool) -> None:
         summarise(rows)

@@ -92,6 +92,22 @@ def test_problem_data_round_trip():
     )
 
 
+def test_reports_are_read_by_job_and_a_cut_line_is_skipped():
+    """A worker's lines: those of an earlier job are dropped, a line split over two reads is
+    joined, and a line cut by a kill is skipped.
+
+    Catches: a late report of an earlier race taken for this one, a cut line that crashes
+    the parent (a JSON error).
+    """
+    from sdlcs_jax.planners.miqp._race_pool import Worker
+
+    w = Worker.__new__(Worker)  # its line reader only: no process
+    w.buffer = b""
+    assert w.messages(b'{"job": 1, "progress": [0, 1, 0]}\n{"job": 2, "prog', 2) == []
+    got = w.messages(b'ress": [0, 2, 1]}\n{"job": 2, "res\n{"jo', 2)
+    assert got == [{"job": 2, "progress": [0, 2, 1]}] and w.buffer == b'{"jo'
+
+
 def test_race_settings_are_checked():
     assert set(RACE_SETTINGS) == set(RACE_RUNS)
     assert MIQPSettings().race is None

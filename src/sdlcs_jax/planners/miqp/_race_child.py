@@ -108,14 +108,24 @@ def main() -> int:
         ident = job["job"]
 
         def send(message: dict[str, Any], ident=ident) -> None:
-            proto.write(json.dumps({"job": ident, **message}, default=float) + "\n")
-            proto.flush()
+            text = json.dumps({"job": ident, **message}, default=float) + "\n"
+            # a stop (SIGINT) must not cut a line in two: it waits until the line is out
+            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                proto.write(text)
+                proto.flush()
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
+        ended = False
         try:
-            send({"result": _solve(job, send)})
+            result = _solve(job, send)
+            send({"result": result})
+            ended = True
         except KeyboardInterrupt:
-            with contextlib.suppress(KeyboardInterrupt):
-                send({"error": {"type": "KeyboardInterrupt", "message": "stopped"}})
+            if not ended:  # a stop after the result was out has nothing to report
+                with contextlib.suppress(KeyboardInterrupt):
+                    send({"error": {"type": "KeyboardInterrupt", "message": "stopped"}})
         except Exception as err:  # noqa: BLE001 - reported to the parent, which decides
             diagnosis = [str(d) for d in getattr(err, "diagnosis", ())]
             error = {"type": type(err).__name__, "message": str(err), "diagnosis": diagnosis}

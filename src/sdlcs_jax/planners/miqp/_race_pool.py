@@ -63,8 +63,15 @@ class Worker:
     def messages(self, chunk: bytes, ident: int) -> list[dict[str, Any]]:
         self.buffer += chunk
         *lines, self.buffer = self.buffer.split(b"\n")
-        out = [json.loads(line) for line in lines if line.strip()]
-        return [m for m in out if m.get("job") == ident]  # not a late line of an earlier job
+        out = []
+        for line in lines:
+            try:
+                message = json.loads(line)
+            except ValueError:  # a line cut by a kill: not a report
+                continue
+            if isinstance(message, dict) and message.get("job") == ident:
+                out.append(message)  # not a late line of an earlier job
+        return out
 
     def log_tail(self) -> str:
         if self.log is None:

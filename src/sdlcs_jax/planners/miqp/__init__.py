@@ -1,7 +1,8 @@
 r"""The MIQP planners' layers (cvxpy), for those who build on them: the deterministic
 equivalent (`coefficients`), the Lemma-1 pre-check, bound tightening, the cvxpy problem
-(`build`), the solver adapter (`solve`), the point (`read_point`, `polish`, `retrieve`) and
-the strategy that runs them (`solve_miqp`).
+(`build`), the solver adapter (`solve`), the point (`read_point`, `polish`, `retrieve`),
+the strategy that runs them (`solve_miqp`) and the race's worker processes
+(`race_processes`, `shutdown_race_workers`; `MIQPSettings.race`).
 
 >>> from sdlcs_jax import systems
 >>> from sdlcs_jax.planners import miqp
@@ -25,6 +26,8 @@ from ._point import retrieve as retrieve
 from ._precheck import Diagnosis as Diagnosis
 from ._precheck import Finding as Finding
 from ._precheck import precheck as precheck
+from ._race import race_processes as race_processes
+from ._race import shutdown_race_workers as shutdown_race_workers
 from ._scip import Progress as Progress
 from ._solvers import MIQP_SOLVERS as MIQP_SOLVERS
 from ._solvers import SolveInfo as SolveInfo
@@ -33,6 +36,7 @@ from ._solvers import relative_gap as relative_gap
 from ._solvers import solve as solve
 from ._strategy import SolveStats as SolveStats
 from ._strategy import Stage as Stage
+from ._strategy import backed_off as backed_off
 from ._strategy import solve_along_modes as solve_along_modes
 from ._strategy import solve_miqp as solve_miqp
 from ._strategy import solve_with_feedback as solve_with_feedback

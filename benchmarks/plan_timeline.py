@@ -47,6 +47,13 @@ STRATEGIES = {
     "nominal_t2": dict(first_point="nominal", threads=2),  # SCIP's concurrent solve
     "conflict": dict(conflict_cuts=True),  # the default's first point, with the inequalities
     "nominal_conflict": dict(first_point="nominal", conflict_cuts=True),
+    # the per-step hull of the modes and the perspective cost, with the mode counts (and
+    # their bounds from the hull relaxation at the incumbent's cost): docs/planner.md
+    "hull": dict(first_point="erm", formulation="hull", mode_counts=True),
+    "hull_only": dict(first_point="erm", formulation="hull"),
+    "counts_only": dict(first_point="erm", mode_counts=True),
+    "nominal_hull": dict(first_point="nominal", formulation="hull", mode_counts=True),
+    "solver_hull": dict(formulation="hull", mode_counts=True),
     # the CPLEX Community Edition through cvxpy (pip install cplex), default settings
     # otherwise; no progress reports, so only the final point is timed (`history`: False)
     "cplex": dict(solver="CPLEX"),
@@ -223,8 +230,12 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--table", action="store_true", help="print the table of the last run")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/plan_time.json")
+    parser.add_argument("--key", default=None, help="the JSON key (default: timeline[_quick])")
+    parser.add_argument(
+        "--deltas", nargs="*", type=float, default=None, help="only these Deltas (with --quick)"
+    )
     args = parser.parse_args(argv)
-    key = "timeline_quick" if args.quick else "timeline"
+    key = args.key or ("timeline_quick" if args.quick else "timeline")
     if args.table:
         print(table(json.loads(args.out.read_text())[key]))
         return 0
@@ -234,6 +245,8 @@ def main(argv=None) -> int:
     if args.quick:
         problems = [(name, systems.benchmark(name).paper_deltas[0]) for name in names]
         limit = 10.0
+    if args.deltas:
+        problems = [(n, d) for n, d in problems if any(abs(d - e) < 1e-12 for e in args.deltas)]
     for name in names:  # JAX compiles each system's sensitivities once per process
         systems.get(name)[0].sensitivities()
     host = machine(cvxpy=cp.__version__, pyscipopt=pyscipopt.__version__)  # load at start

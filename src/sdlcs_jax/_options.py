@@ -50,6 +50,12 @@ FEEDBACK_FORCES: tuple[FeedbackForces, ...] = get_args(FeedbackForces)
 FirstPoint = Literal["solver", "erm", "nominal"]
 FIRST_POINTS: tuple[FirstPoint, ...] = get_args(FirstPoint)
 
+#: The MIQP's formulation of the contact modes: "big_m" (the paper's big-M rows, the default)
+#: or "hull" (the big-M rows plus each step's convex hull of its modes with the perspective of
+#: the cost, a tighter relaxation with the same optimum; `planners/miqp/_hull.py`).
+Formulation = Literal["big_m", "hull"]
+FORMULATIONS: tuple[Formulation, ...] = get_args(Formulation)
+
 #: How `certify` re-plans under calibrated back-offs: "miqp" (a time-limited MIQP started
 #: from the cheapest feasible candidate mode sequence) or "modes" (that sequence's convex QP).
 Replan = Literal["miqp", "modes"]

@@ -22,11 +22,13 @@ from .._options import (
     FEEDBACK_FORCES,
     FEEDBACK_MODES,
     FIRST_POINTS,
+    FORMULATIONS,
     SIGMA_X_MODES,
     Contact,
     Feedback,
     FeedbackForces,
     FirstPoint,
+    Formulation,
     Method,
     SigmaX,
     check_choice,
@@ -68,6 +70,14 @@ class MIQPSettings(eqx.Module):
         conflict_cuts: add the conflict inequalities $\ell_a + \ell_b \le 1$ of the mode
             pairs whose LP relaxation is infeasible with both fixed (SCIP only;
             `planners/miqp/_conflicts.py`). Valid: the same optimum.
+        formulation: "big_m" (default, the paper's) or "hull": the big-M rows plus, per
+            step, the convex hull of the step's contact modes and the perspective of its
+            cost (`planners/miqp/_hull.py`). Same optimum; a tighter relaxation (the sliding
+            box's root bound goes from 0 to within 0.2 % of the optimum, docs/planner.md).
+        mode_counts: add an integer $n_i = \sum_k z_{k,i}$ per channel for the solver to
+            branch on (exact). With SCIP it also turns SCIP's presolve off
+            (`presolving/maxrounds` 0, unless `options` set it): the presolve
+            multi-aggregates the count away. docs/planner.md measures it.
         contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
             "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
             noise-free replay follows the plan; the contact mode's chance constraint is
@@ -99,6 +109,8 @@ class MIQPSettings(eqx.Module):
     first_point: FirstPoint = "solver"
     first_point_time: float = 1.0
     conflict_cuts: bool = False
+    formulation: Formulation = "big_m"
+    mode_counts: bool = False
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False
@@ -119,6 +131,7 @@ class MIQPSettings(eqx.Module):
             )
         check_choice("contact", self.contact, CONTACT_FORMS)
         check_choice("first_point", self.first_point, FIRST_POINTS)
+        check_choice("formulation", self.formulation, FORMULATIONS)
         if not self.first_point_time >= 0:
             raise ValueError(
                 f"first_point_time: expected a non-negative number of seconds, got "

@@ -22,6 +22,7 @@ import numpy as np
 from ..._lcs import SDLCS, psd_factor
 from ..._task import Task
 from ._coefficients import Coefficients
+from ._hull import StepModes, hull_rows
 
 __all__ = ["Handles", "build"]
 
@@ -60,15 +61,30 @@ def _quadratic(v: cp.Expression, M: np.ndarray) -> tuple[cp.Expression, list]:
 
 
 def build(
-    system: SDLCS, task: Task, coef: Coefficients, *, modes: np.ndarray | None = None
+    system: SDLCS,
+    task: Task,
+    coef: Coefficients,
+    *,
+    modes: np.ndarray | None = None,
+    hull: StepModes | None = None,
+    mode_counts: bool = False,
+    count_bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[cp.Problem, Handles]:
-    """The MIQPCC as a cvxpy problem, with its handles.
+    r"""The MIQPCC as a cvxpy problem, with its handles.
 
     Arguments:
         system, task: the problem (the nominal matrices of `system` are used).
         coef: the deterministic-equivalent constants (`coefficients`, possibly tightened).
         modes: `(N, nc)` bool; if given, z is fixed to it and the problem is the convex QP of
             that mode sequence (used to polish the MIP solver's point).
+        hull: the modes each step may take (`_hull.step_modes`): add the per-step convex hull
+            of the modes and take its perspective cost (`formulation="hull"`, `_hull`); the
+            big-M rows stay. Ignored where `modes` is given.
+        mode_counts: add one integer variable per channel, $n_i = \sum_k z_{k,i}$ (an exact
+            reformulation: a sum of binaries is an integer), for the MIP solver to branch on
+            and cut with. Ignored where `modes` is given.
+        count_bounds: `(lo, hi)`, `(nc,)` integers: bounds on those counts (with
+            `mode_counts`), valid for every optimum (`_hull.count_bounds`).
 
     Returns:
         `(problem, handles)`.
@@ -114,5 +130,15 @@ def build(
             cons.append(cp.multiply(mask, z) == value * mask)
     cost_x, extra_x = _quadratic(x[:-1], np.asarray(task.Q, dtype=np.float64))
     cost_u, extra_u = _quadratic(u, np.asarray(task.R, dtype=np.float64))
-    problem = cp.Problem(cp.Minimize(cost_x + cost_u), cons + extra_x + extra_u)
+    objective = cost_x + cost_u
+    if hull is not None and modes is None:
+        objective, rows = hull_rows(system, task, coef, x, u, lam, z, hull)
+        cons += rows
+    if mode_counts and modes is None:
+        counts = cp.Variable(nc, integer=True, name="mode_counts")
+        cons += [counts == cp.sum(z, axis=0)]
+        if count_bounds is not None:
+            c_lo, c_hi = (np.asarray(b, dtype=np.float64) for b in count_bounds)
+            cons += [counts >= c_lo, counts <= c_hi]
+    problem = cp.Problem(cp.Minimize(objective), cons + extra_x + extra_u)
     return problem, Handles(x=x, u=u, lam=lam, z=z, y=y, coef=coef, mode_rows=mode_rows)

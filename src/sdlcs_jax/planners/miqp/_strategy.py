@@ -37,6 +37,7 @@ from ._build import build
 from ._coefficients import Coefficients, coefficients, with_cost_cutoff
 from ._conflicts import conflicts
 from ._first_point import first_point
+from ._hull import StepModes, count_bounds, step_modes
 from ._point import SolvedPoint, check_point, polish, read_point, retrieve
 from ._precheck import Diagnosis, precheck
 from ._scip import Progress
@@ -86,6 +87,9 @@ class _Problem:
     settings: MIQPSettings
     solver: str
     diagnosis: Diagnosis
+    #: `formulation="hull"`: each step's possible modes, found once per solve (a mode ruled
+    #: out stays ruled out under the later, tighter constants of the same solve)
+    hull: StepModes | None = None
 
 
 def _infeasible(diagnosis: Diagnosis, why: str) -> InfeasibleError:
@@ -121,7 +125,14 @@ def _run(
     p: _Problem, coef: Coefficients, limit: float | None, start: SolvedPoint | None, stats
 ) -> tuple[SolveInfo, SolvedPoint | None, SolveStats]:
     """Build and solve once (from `start` where given); the point, if the solver has one."""
-    problem, handles = build(p.system, p.task, coef)
+    s = p.settings
+    bounds = None
+    if s.mode_counts and p.hull is not None and coef.cost_cutoff is not None:
+        lo, hi, _ = count_bounds(p.system, p.task, coef, p.hull, coef.cost_cutoff)
+        bounds = (lo, hi)
+    problem, handles = build(
+        p.system, p.task, coef, hull=p.hull, mode_counts=s.mode_counts, count_bounds=bounds
+    )
     cuts = None
     if p.settings.conflict_cuts and p.solver == "SCIP":
         found = conflicts(p.system, p.task, coef)
@@ -130,7 +141,6 @@ def _run(
     if start is not None:
         handles.u.value, handles.x.value, handles.lam.value = start.u, start.x, start.lam
         handles.z.value = start.z.astype(np.float64)
-    s = p.settings
     info = solve(
         problem,
         solver=p.solver,
@@ -138,7 +148,7 @@ def _run(
         mip_gap=s.mip_gap,
         verbose=s.verbose,
         warm=start is not None,
-        options=s.options,
+        options=_options(s, p.solver),
         progress=s.progress,
         cuts=cuts,
         threads=s.threads if p.solver == "SCIP" else 1,
@@ -149,6 +159,18 @@ def _run(
         raise _infeasible(p.diagnosis, f"{p.solver}: the MIQPCC is infeasible ({info.status})")
     has_point = info.has_point and handles.u.value is not None
     return info, (read_point(problem, handles, info) if has_point else None), stats
+
+
+def _options(s: MIQPSettings, solver: str) -> dict[str, Any]:
+    """The solver options; with `mode_counts` SCIP's presolve off unless the caller set it
+    (SCIP's presolve multi-aggregates the counts away and never branches on them)."""
+    if not (s.mode_counts and solver == "SCIP"):
+        return s.options
+    key = "presolving/maxrounds"
+    params = dict(s.options.get("scip_params", {}))
+    if key in params or key in s.options:
+        return s.options
+    return {**s.options, "scip_params": {**params, key: 0}}
 
 
 def _polished(p: _Problem, coef: Coefficients, point: SolvedPoint) -> SolvedPoint:
@@ -219,6 +241,10 @@ def solve_miqp(
 
     # 2. bound tightening (LPs over the relaxation; still no MIP solver)
     coef, stats = _tightened(p, coef, SolveStats())
+    if settings.formulation == "hull":
+        hull = step_modes(system, task, coef)
+        stats = stats.with_lps(hull.lp_count)
+        p = dataclasses.replace(p, hull=hull)
 
     # 3. solve: a short first solve gives an incumbent whose cost tightens the big-M further
     info: SolveInfo | None = None
@@ -293,6 +319,10 @@ def solve_miqp(
         record["conflict_cuts"] = True
     if settings.threads != 1:
         record["threads"] = int(settings.threads)
+    if settings.formulation != "big_m":  # only where the option is taken
+        record["formulation"] = settings.formulation
+    if settings.mode_counts:
+        record["mode_counts"] = True
     if first_record is not None:  # only where the option is taken: default records unchanged
         record["first_point"] = settings.first_point
         record["first_point_time"] = float(settings.first_point_time)

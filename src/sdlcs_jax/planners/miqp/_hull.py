@@ -37,9 +37,11 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import warnings
 
 import cvxpy as cp
 import numpy as np
+import scipy.sparse as sp
 
 from ..._lcs import SDLCS, psd_factor
 from ..._task import Task
@@ -116,51 +118,54 @@ def hull_rows(
     R = np.asarray(task.R, dtype=np.float64)
     LQ, LR = psd_factor(Q), psd_factor(R)
     N, nc, nu = task.horizon, system.nc, system.nu
+    # every copy of every step in one block (one cvxpy atom per kind: a fast compile)
+    step = np.concatenate([np.full(m.shape[0], k) for k, m in enumerate(modes.modes)])
+    M = np.concatenate(modes.modes).astype(np.float64)  # (K, nc) the copies' modes
+    K = step.size
+    agg = sp.csr_matrix((np.ones(K), (step, np.arange(K))), shape=(N, K))
+    w = cp.Variable(K, name="hull_w")
+    uc = cp.Variable((K, nu), name="hull_u")
+    lc = cp.Variable((K, nc), name="hull_lam")
+    rows: list[cp.Constraint] = [
+        w >= 0,
+        lc >= 0,
+        agg @ w == 1,
+        agg @ uc == u,
+        agg @ lc == lam,
+        agg @ cp.multiply(M, cp.reshape(w, (K, 1), order="F") @ np.ones((1, nc))) == z,
+    ]
+    W = cp.reshape(w, (K, 1), order="F") @ np.ones((1, nc))  # (K, nc): w^m in every channel
     lam_hi = np.minimum(np.asarray(task.lambda_u, dtype=np.float64)[None, :], coef.lam_big)
-    cost: list[cp.Expression] = []
-    rows: list[cp.Constraint] = []
-    for k in range(N):
-        M = modes.modes[k]
-        n = M.shape[0]
-        w = cp.Variable(n, name=f"hull_w_{k}")
-        uc = cp.Variable((n, nu), name=f"hull_u_{k}")
-        lc = cp.Variable((n, nc), name=f"hull_lam_{k}")
-        xc = cp.Variable((n, S.size), name=f"hull_x_{k}") if S.size else None
-        rows += [w >= 0, lc >= 0, cp.sum(w) == 1]
-        rows += [cp.sum(uc, axis=0) == u[k], cp.sum(lc, axis=0) == lam[k]]
-        if xc is not None:
-            rows.append(cp.sum(xc, axis=0) == x[k, S])
-        for i in range(nc):
-            on = np.flatnonzero(M[:, i])
-            rows.append(cp.sum(w[on]) == z[k, i] if on.size else z[k, i] == 0)
-        Mf = M.astype(np.float64)
-        wcol = cp.reshape(w, (n, 1), order="F")
-        W = cp.multiply(np.ones((1, nc)), wcol)  # (n, nc): w^m in every channel
-        # free channels: lambda = 0; contact channels: lambda <= lam_hi w
-        rows.append(lc <= cp.multiply(Mf * lam_hi[k][None, :], W))
-        y = uc @ E.T + lc @ F.T + cp.multiply(h[None, :], W)
-        if xc is not None:
-            y = y + xc @ D[:, S].T
-        lo = Mf * coef.contact_lo[k][None, :] + (1 - Mf) * coef.free_lo[k][None, :]
-        hi = Mf * coef.contact_hi[k][None, :] + (1 - Mf) * coef.y_big[k][None, :]
-        rows += [y >= cp.multiply(lo, W), y <= cp.multiply(hi, W)]
-        for j in range(nu):
-            Wu = w  # (n,) weights
-            if np.isfinite(coef.u_hi[k, j]):
-                rows.append(uc[:, j] <= coef.u_hi[k, j] * Wu)
-            if np.isfinite(coef.u_lo[k, j]):
-                rows.append(uc[:, j] >= coef.u_lo[k, j] * Wu)
-        if LR.shape[1] or LQ.shape[1]:
-            t = cp.Variable(n, name=f"hull_t_{k}")
-            for a in range(n):
-                parts = []
-                if LR.shape[1]:
-                    parts.append(uc[a] @ LR)
-                if LQ.shape[1] and xc is not None:
-                    parts.append(xc[a] @ LQ)
-                rows.append(cp.quad_over_lin(cp.hstack(parts), w[a]) <= t[a])
-            cost.append(cp.sum(t))
-    return (cp.sum(cp.hstack(cost)) if cost else cp.Constant(0.0)), rows
+    # free channels: lambda = 0; contact channels: lambda <= lam_hi w
+    rows.append(lc <= cp.multiply(M * lam_hi[step], W))
+    y = uc @ E.T + lc @ F.T + cp.multiply(np.broadcast_to(h, (K, nc)), W)
+    xc = None
+    if S.size:
+        xc = cp.Variable((K, S.size), name="hull_x")
+        rows.append(agg @ xc == x[:-1][:, S])
+        y = y + xc @ D[:, S].T
+    lo = M * coef.contact_lo[step] + (1 - M) * coef.free_lo[step]
+    hi = M * coef.contact_hi[step] + (1 - M) * coef.y_big[step]
+    rows += [y >= cp.multiply(lo, W), y <= cp.multiply(hi, W)]
+    Wu = cp.reshape(w, (K, 1), order="F") @ np.ones((1, nu))
+    for bound, sign in ((coef.u_hi, 1.0), (coef.u_lo, -1.0)):
+        finite = np.isfinite(bound[step])
+        if finite.any():
+            mask = finite.astype(np.float64)
+            rhs = np.where(finite, bound[step], 0.0)
+            rows.append(sign * cp.multiply(mask, uc) <= sign * cp.multiply(rhs, Wu))
+    parts = []
+    if LR.shape[1]:
+        parts.append(2 * (uc @ LR).T)
+    if LQ.shape[1] and xc is not None:
+        parts.append(2 * (xc @ LQ).T)
+    if not parts:
+        return cp.Constant(0.0), rows
+    # the perspective l(v / w) w <= t as the rotated cone ||(2 L^T v, t - w)|| <= t + w
+    t = cp.Variable(K, name="hull_t")
+    X = cp.vstack([*parts, cp.reshape(t - w, (1, K), order="F")])
+    rows.append(cp.SOC(t + w, X, axis=0))
+    return cp.sum(t), rows
 
 
 def relaxation(
@@ -247,10 +252,12 @@ def count_bounds(
             a[i] = b[i] = float(c)
         c_lo.value, c_hi.value = a, b
         solves += 1
-        try:
-            problem.solve(solver=solver)
-        except cp.SolverError:
-            return None
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "inaccurate": no information
+            try:
+                problem.solve(solver=solver)
+            except cp.SolverError:
+                return None
         return float(problem.value) if problem.status == "optimal" else None
 
     if value(None, 0) is None or z.value is None:

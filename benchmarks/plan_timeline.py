@@ -8,6 +8,9 @@ Adds the key "timeline" to benchmarks/results/plan_time.json (the other keys, th
     python benchmarks/plan_timeline.py [--time-limit 60] [--systems NAME ...]
                                        [--strategies solver erm nominal ...] [--quick]
     python benchmarks/plan_timeline.py --table [--quick]   # the markdown table of a run
+    python benchmarks/plan_timeline.py --systems sliding_box --time-limit 10
+        --strategies erm hull --out benchmarks/results/plan_box_proof.json --key box_10s
+        # the box proofs of docs/planner.md (one command; --deltas D ... for some Deltas)
 
 `--quick`: the first paper Delta of each system with a 10 s limit (for development). Times
 are wall seconds from the call of `plan_miqpcc` (pre-check, tightening LPs, the NLP and QPs
@@ -232,7 +235,11 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/plan_time.json")
     parser.add_argument("--key", default=None, help="the JSON key (default: timeline[_quick])")
     parser.add_argument(
-        "--deltas", nargs="*", type=float, default=None, help="only these Deltas (with --quick)"
+        "--deltas",
+        nargs="*",
+        type=float,
+        default=None,
+        help="only these Deltas (of the problems chosen)",
     )
     args = parser.parse_args(argv)
     key = args.key or ("timeline_quick" if args.quick else "timeline")

@@ -26,6 +26,7 @@ from sdlcs_jax.planners.miqp._race import (
     RACE_SETTINGS,
     _Child,
     _combined,
+    _run_settings,
     race_processes,
     shutdown_race_workers,
 )
@@ -120,6 +121,27 @@ def test_race_settings_are_checked():
         MIQPSettings(race=("erm", "fast"))
     with pytest.raises(ValueError, match="race: SCIP runs with threads=1"):
         MIQPSettings(race=RUNS, threads=2)
+
+
+def test_every_setting_reaches_the_child():
+    """A run's child gets every `MIQPSettings` field the caller set, except those the race
+    owns (`race`, `progress`, `threads`). Catches a new field (e.g. `formulation`,
+    `mode_counts`) silently dropped: the child would solve the default formulation."""
+    import dataclasses
+
+    from sdlcs_jax.planners.miqp._race_child import _settings
+
+    caller = MIQPSettings(
+        race=RUNS, formulation="hull", mode_counts=True, conflict_cuts=True, time_limit=3.0
+    )
+    sent = _run_settings(caller, "nominal")
+    owned = {"race", "progress", "threads"}
+    names = {f.name for f in dataclasses.fields(MIQPSettings)} - owned
+    assert set(sent) - {"threads"} == names
+    child = _settings(sent, None)
+    for name in names - {"first_point", "allocation"}:
+        assert getattr(child, name) == getattr(caller, name), name
+    assert child.first_point == "nominal" and child.threads == 1 and child.race is None
 
 
 def _child(run: str, *, objective=None, status="time_limit", bound=-math.inf, final=None):

@@ -129,6 +129,8 @@ def _run_settings(settings, run: str) -> dict[str, Any]:
         "first_point": settings.first_point,
         "first_point_time": settings.first_point_time,
         "conflict_cuts": settings.conflict_cuts,
+        "formulation": settings.formulation,
+        "mode_counts": settings.mode_counts,
         "contact": settings.contact,
         "polish": settings.polish,
         "verbose": settings.verbose,

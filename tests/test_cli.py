@@ -463,6 +463,30 @@ def test_plan_race_reaches_the_planner(tmp_path, monkeypatch):
     assert main([*argv, "--race", "erm,nominal", "--certify"]) == 2
 
 
+def test_plan_formulation_and_mode_counts_reach_the_planner(tmp_path, monkeypatch):
+    """Catches: --formulation / --mode-counts parsed but not passed on (or the registry
+    dropping them: the MIQPCC would keep "big_m"), or passed when not asked for (the default
+    plan's settings record would change)."""
+    import sdlcs_jax.planners as planners
+    from sdlcs_jax import PlanningError
+    from sdlcs_jax.planners import planner_for
+
+    p = planner_for("miqpcc", formulation="hull", mode_counts=True)
+    assert p.settings.formulation == "hull" and p.settings.mode_counts is True
+    seen: list[dict] = []
+
+    def fake(system, task, method, **options):
+        seen.append(options)
+        raise PlanningError("stop here")
+
+    monkeypatch.setattr(planners, "make_plan", fake)
+    argv = ["plan", "sliding_box", "--delta", "0.5", "-o", str(tmp_path / "b.json")]
+    assert main([*argv, "--formulation", "hull", "--mode-counts"]) == 1
+    assert main(argv) == 1
+    assert seen[0]["formulation"] == "hull" and seen[0]["mode_counts"] is True
+    assert "formulation" not in seen[1] and "mode_counts" not in seen[1]
+
+
 def test_plan_quiet_prints_nothing(capsys, tmp_path):
     out = tmp_path / "q.json"
     argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "--quiet", "-o", str(out)]

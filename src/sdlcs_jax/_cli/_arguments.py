@@ -12,6 +12,7 @@ from .._options import (
     FEEDBACK_FORCES,
     FEEDBACK_MODES,
     FIRST_POINTS,
+    FORMULATIONS,
     METHODS,
     REPLANS,
     RNGS,
@@ -167,6 +168,22 @@ def parser() -> argparse.ArgumentParser:
         default=1,
         help="SCIP threads: 1 (default), or N > 1 for SCIP's concurrent solve (N solvers race; "
         "miqpcc, nominal)",
+    )
+    pl.add_argument(
+        "--formulation",
+        choices=FORMULATIONS,
+        default="big_m",
+        help="the MIQP's contact modes: big_m (the paper's rows, default) or hull (plus each "
+        "step's convex hull of its modes and the cost's perspective: a tighter relaxation, "
+        "the same optimum; proves the sliding box with --first-point erm --mode-counts, "
+        "slows the dual manipulators; miqpcc, nominal; docs/planner.md)",
+    )
+    pl.add_argument(
+        "--mode-counts",
+        action="store_true",
+        help="add one integer per contact channel, its count of active steps (with "
+        "--formulation hull bounded from the first incumbent's cost before the solve); "
+        "SCIP's presolve off (miqpcc, nominal; docs/planner.md)",
     )
     pl.add_argument(
         "--race",

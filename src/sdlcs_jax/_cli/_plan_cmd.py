@@ -55,6 +55,7 @@ def cmd_plan(args) -> int:
             first_point=args.first_point,
             threads=args.threads,
             **({"race": args.race} if args.race else {}),
+            **_formulation(args),
             verbose=args.verbose,
             **_plan_progress(args),
         )
@@ -76,6 +77,17 @@ def cmd_plan(args) -> int:
             f"solver={plan.solver}"
         )
     return 0
+
+
+def _formulation(args) -> dict:
+    """`--formulation` / `--mode-counts`, passed on only where taken (the default plan's
+    record stays as it was)."""
+    options: dict = {}
+    if args.formulation != "big_m":
+        options["formulation"] = args.formulation
+    if args.mode_counts:
+        options["mode_counts"] = True
+    return options
 
 
 def _feedback_forces(args) -> dict:
@@ -115,6 +127,7 @@ def _certify_plan(args, system, task) -> int:
             replan=args.replan,
             first_point=args.first_point,
             threads=args.threads,
+            **_formulation(args),
             feedback=args.feedback,
             solver=args.solver,
             mip_gap=args.mip_gap,

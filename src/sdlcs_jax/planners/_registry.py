@@ -35,6 +35,8 @@ _APPLIES: dict[str, tuple[Method, ...]] = {
     "first_point": ("miqpcc", "nominal"),
     "threads": ("miqpcc", "nominal"),
     "race": ("miqpcc", "nominal"),
+    "formulation": ("miqpcc", "nominal"),
+    "mode_counts": ("miqpcc", "nominal"),
     "beta": ("erm", "ccc"),
     "delta_z": ("ccc",),
 }
@@ -48,8 +50,8 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
         options: solver, time_limit, mip_gap (miqpcc, nominal); contact (miqpcc, nominal:
             "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); feedback (miqpcc:
             "none" or "lqr", docs/feedback.md); feedback_forces (miqpcc with feedback "lqr":
-            "lambda_u" or "planned"); first_point, threads, race (miqpcc, nominal:
-            `MIQPSettings`); beta (erm, ccc); delta_z (ccc); verbose,
+            "lambda_u" or "planned"); first_point, threads, race, formulation,
+            mode_counts (miqpcc, nominal: `MIQPSettings`); beta (erm, ccc); delta_z (ccc); verbose,
             progress (miqpcc, nominal). An option that does not apply to
             `method` is ignored, except a covariance model for the nominal plan.
     """

@@ -1,21 +1,28 @@
-"""Cheaper random numbers? The default (threefry bits, AS 241 by `ndtri`) against the option
-`rng="splitmix64"` (SplitMix64 counters, `ndtri_fast`), its two halves apart (threefry with
-`ndtri_fast`, SplitMix64 with `ndtri`), JAX's other key implementations ("rbg",
-"unsafe_rbg") and normals from 32 bits, A/B in one process on the cartpole and the dual
-manipulators, with the verifier's own chunk runner on every device.
+"""Cheaper random numbers? The default (threefry bits, AS 241 by `ndtri`) against the options
+`rng="splitmix64"` (SplitMix64 counters, `ndtri_block`) and `rng="threefry_fast"` (threefry's
+bits, `ndtri_block`), and the levers measured on the way (each a variant of its own): the
+last stop's `splitmix64` (`ndtri_fast`, the bits re-computed in two fusions), the halves of
+the option apart, the scan unrolled, JAX's other key implementations ("rbg", "unsafe_rbg")
+and normals from 32 bits; A/B in one process with the verifier's own chunk runner on every
+device.
 
 Each variant runs the same chunk runner (`_rollout.chunk_counter`, the default 32 blocks per
-device) over the same blocks; only the key, the generator or the inversion differs. The
-variants are alternated over `--rounds` rounds and the median of each is reported, so that
-the machine's load (shared, noisy) hits them alike; the speed-ups are ratios to the default
-("threefry") measured in the same rounds. Recorded per measurement: wall-clock rollouts/s and
-rollouts per CPU second of the process (steadier on a loaded machine), and the load average
-at each round. Also checked per variant: the counts of a run do not depend on the chunk size
-(blocks per call 1 vs 32).
+device) over the same blocks; only the key, the generator, the inversion or the scan differs.
+The variants are alternated over `--repeats` rounds and the median of each is reported, so
+that the machine's load (shared, noisy) hits them alike; the speed-ups are ratios to the
+default ("threefry") measured in the same rounds (the medians' ratio and the median of the
+per-round ratios). Recorded per measurement: wall-clock rollouts/s and rollouts per CPU second
+of the process (steadier on a loaded machine), and the load average at each round. Also
+checked per variant: the counts of a run do not depend on the chunk size (blocks per call 1
+vs 32).
 
-Writes benchmarks/results/rng_ab.json. Usage:
+Writes benchmarks/results/rng_ab.json. Usage (the cartpole target, >= 3 M rollouts/s, in one
+line; the default variant set is the three generators):
 
-    python benchmarks/rng_ab.py [--quick] [--out PATH]
+    python benchmarks/rng_ab.py --systems cartpole_softwalls --repeats 15
+
+    python benchmarks/rng_ab.py [--quick] [--repeats N] [--systems ...] [--variants ... | --all]
+        [--out PATH]
 """
 
 from __future__ import annotations
@@ -25,13 +32,17 @@ import dataclasses
 import json
 import os
 import statistics
+import sys
 import time
+import types
+from functools import partial
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from _machine import jax_machine
+from jax import lax
 from rollout_throughput import benchmark_plan
 
 import sdlcs_jax as sj
@@ -40,6 +51,7 @@ from sdlcs_jax._verify import sample_key
 
 ROOT = Path(__file__).resolve().parents[1]
 IMPLS = ("rbg", "unsafe_rbg")
+SYSTEMS = ("cartpole_softwalls", "dual_manipulators")
 BASELINE = "threefry"
 
 
@@ -50,14 +62,31 @@ def normal_32(key, shape):
     return _normal.ndtri((bits + 0.5) * 2.0**-32)
 
 
-def threefry_fast(key, shape):
-    """Threefry bits inverted by `ndtri_fast` (the option's inversion alone)."""
+def threefry_ndtri_fast(key, shape):
+    """Threefry bits inverted by `ndtri_fast` (the last stop's inversion, elementwise)."""
     return _normal.ndtri_fast(_normal.uniform_open(jax.random.bits(key, shape, jnp.uint64)))
 
 
 def splitmix64_ndtri(seed, first, shape):
     """SplitMix64 bits inverted by the default `ndtri` (the option's generator alone)."""
     return _normal.ndtri(_normal.uniform_open(_normal.splitmix64_bits(seed, first, shape)))
+
+
+def splitmix64_last_stop(seed, first, shape):
+    """The last stop's `splitmix64`: `ndtri_fast` on every value, no barrier (XLA computed the
+    bits twice, in the logarithm's fusion and in the rest)."""
+    return _normal.ndtri_fast(_normal.uniform_open(_normal.splitmix64_bits(seed, first, shape)))
+
+
+def splitmix64_no_barrier(seed, first, shape):
+    """The option's `ndtri_block` without the barrier that computes the bits once."""
+    return _normal.ndtri_block(_normal.uniform_open(_normal.splitmix64_bits(seed, first, shape)))
+
+
+def _lax_with_unroll(unroll: int):
+    """`jax.lax` with `scan(..., unroll=unroll)`, to patch into `_rollout`."""
+    names = {n: getattr(lax, n) for n in dir(lax) if not n.startswith("__")}
+    return types.SimpleNamespace(**{**names, "scan": partial(lax.scan, unroll=unroll)})
 
 
 def _key(plan, impl: str):
@@ -108,20 +137,41 @@ def _counts(exe, key, dyn, blocks: int, samples: int) -> tuple[int, ...]:
     return total
 
 
-def bench(name: str, rounds: int, calls: int) -> dict:
-    plan, source = benchmark_plan(name)
-    spec = _rollout.make_spec(plan.system, plan.task, "all", count=False)
+#: The options against the default (what `--variants` gives unless told otherwise).
+OPTIONS = (BASELINE, "splitmix64", "threefry_fast")
+
+
+def variant_table(spec) -> dict:
+    """name -> (spec, key implementation, `_rollout` names replaced), every variant."""
     splitmix = dataclasses.replace(spec, rng="splitmix64")
-    dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
-    # name -> (spec, key implementation, `_rollout` functions replaced)
-    variants = {
+    fast = dataclasses.replace(spec, rng="threefry_fast")
+    return {
         BASELINE: (spec, "threefry2x32", None),
         "splitmix64": (splitmix, "threefry2x32", None),
-        "threefry_ndtri_fast": (spec, "threefry2x32", {"normal": threefry_fast}),
+        "threefry_fast": (fast, "threefry2x32", None),
+        "splitmix64_last_stop": (splitmix, "threefry2x32",
+                                 {"splitmix64_normal": splitmix64_last_stop}),
+        "splitmix64_no_barrier": (splitmix, "threefry2x32",
+                                  {"splitmix64_normal": splitmix64_no_barrier}),
+        "threefry_ndtri_fast": (spec, "threefry2x32", {"normal": threefry_ndtri_fast}),
         "splitmix64_ndtri": (splitmix, "threefry2x32", {"splitmix64_normal": splitmix64_ndtri}),
+        "splitmix64_scan_unroll_2": (splitmix, "threefry2x32", {"lax": _lax_with_unroll(2)}),
         **{impl: (spec, impl, None) for impl in IMPLS},
         "threefry_normals_from_32_bits": (spec, "threefry2x32", {"normal": normal_32}),
-    }
+    }  # fmt: skip
+
+
+VARIANTS = (*OPTIONS, "splitmix64_last_stop", "splitmix64_no_barrier", "threefry_ndtri_fast",
+            "splitmix64_ndtri", "splitmix64_scan_unroll_2", *IMPLS,
+            "threefry_normals_from_32_bits")  # fmt: skip
+
+
+def bench(name: str, rounds: int, calls: int, names: tuple[str, ...]) -> dict:
+    plan, source = benchmark_plan(name)
+    spec = _rollout.make_spec(plan.system, plan.task, "all", count=False)
+    dyn = _rollout.plan_arrays(plan.task, plan.u, plan.z)
+    table = variant_table(spec)
+    variants = {v: table[v] for v in (BASELINE, *names) if v in table}
     exes, chunking = {}, {}
     for v, (sp, impl, patch) in variants.items():
         key = _key(plan, impl)
@@ -145,6 +195,8 @@ def bench(name: str, rounds: int, calls: int) -> dict:
             viol[v] = k / (calls * blocks * _rollout.BLOCK)
     med = {v: statistics.median(r) for v, r in rates.items()}
     med_cpu = {v: statistics.median(r) for v, r in cpu.items()}
+    pair = {v: statistics.median(a / b for a, b in zip(r, rates[BASELINE], strict=True))
+            for v, r in rates.items()}  # fmt: skip
     out = {
         "plan": source,
         "normals_per_sample": spec.normals_per_sample,
@@ -158,6 +210,7 @@ def bench(name: str, rounds: int, calls: int) -> dict:
                 "all_rollouts_per_s": rates[v],
                 "all_rollouts_per_cpu_s": cpu[v],
                 "speedup_vs_threefry": med[v] / med[BASELINE],
+                "median_of_round_ratios_vs_threefry": pair[v],
                 "cpu_speedup_vs_threefry": med_cpu[v] / med_cpu[BASELINE],
                 "violation_probability": viol[v],
                 "chunking": chunking[v],
@@ -167,8 +220,9 @@ def bench(name: str, rounds: int, calls: int) -> dict:
     }
     for v in variants:
         print(
-            f"{name:20s} {v:30s} {med[v] / 1e3:7.0f} k/s x{med[v] / med[BASELINE]:.2f}  "
-            f"{med_cpu[v] / 1e3:7.0f} k/cpu-s x{med_cpu[v] / med_cpu[BASELINE]:.2f}",
+            f"{name:20s} {v:30s} {med[v] / 1e6:6.2f} M/s x{med[v] / med[BASELINE]:.2f} "
+            f"(rounds x{pair[v]:.2f})  {med_cpu[v] / 1e6:6.2f} M/cpu-s "
+            f"x{med_cpu[v] / med_cpu[BASELINE]:.2f}",
             flush=True,
         )
     return out
@@ -177,18 +231,26 @@ def bench(name: str, rounds: int, calls: int) -> dict:
 def main() -> None:
     sj.use_host_devices()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="2 rounds of 2 chunks (a smoke test)")
+    ap.add_argument("--repeats", type=int, default=7, help="alternated rounds (default 7)")
+    ap.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=SYSTEMS)
+    ap.add_argument("--variants", nargs="+", default=list(OPTIONS), help=f"default {OPTIONS}")
+    ap.add_argument("--all", action="store_true", help="every variant (levers included)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "rng_ab.json"))
     args = ap.parse_args()
-    rounds, calls = (2, 2) if args.quick else (7, 8)
+    rounds, calls = (2, 2) if args.quick else (args.repeats, 8)
+    names = VARIANTS if args.all else tuple(args.variants)
+    unknown = set(names) - set(VARIANTS)
+    if unknown:
+        ap.error(f"unknown variants {sorted(unknown)}; expected {VARIANTS}")
     results = {
         "machine": jax_machine(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "command": "python benchmarks/rng_ab.py " + " ".join(sys.argv[1:]),
         "rounds": rounds,
         "targets_rollouts_per_s": {"cartpole_softwalls": 3e6, "dual_manipulators": 1.5e6},
-        "benchmarks": {
-            n: bench(n, rounds, calls) for n in ("cartpole_softwalls", "dual_manipulators")
-        },
+        "benchmarks": {n: bench(n, rounds, calls, names) for n in args.systems},
+        "load_average_at_end": list(os.getloadavg()),
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(results, indent=1) + "\n")

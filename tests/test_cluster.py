@@ -222,6 +222,17 @@ def test_splitmix64_counts_on_the_cluster_equal_one_process(client, plans):
     assert want["violations"] != _numbers(verify(p, SAMPLES, seed=11))["violations"]
 
 
+def test_check_many_draws_from_its_generator(client, plans):
+    """`check_many(rng=...)` equals `check(rng=...)` in one process. Catches: the rng not
+    passed to the cluster's runner (its workers would count threefry samples)."""
+    p = plans[0]
+    (got,) = check_many([p], 0.1, client=client, max_samples=30_000, seed=5, rng="splitmix64")
+    want = check(p, 0.1, max_samples=30_000, seed=5, rng="splitmix64")
+    strip = lambda r: {k: v for k, v in r.to_dict().items() if k != "wall_s"}  # noqa: E731
+    assert strip(got) == strip(want) and want.rng == "splitmix64"
+    assert want.violations != verify(p, want.samples, seed=5).violations
+
+
 def test_cluster_rate_excludes_the_workers_compile(client, plans):
     """A run whose workers compile (a chunk size no earlier task used: a new structure on every
     worker): `rollouts_per_s` is samples over the wall time less the longest compile, so

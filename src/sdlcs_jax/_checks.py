@@ -10,6 +10,7 @@ confidence = 0.95    # optional
 max_samples = 200000 # optional (the budget)
 seed = 0             # optional; per-plan random numbers are derived from it and the plan
 events = "all"       # optional: "all" or "terminal"
+rng = "threefry"     # optional: the generator (default: `run_checks`' rng, `sdlcs check --rng`)
 expect = "PASS"      # PASS, FAIL or INCONCLUSIVE
 note = "..."         # optional, free text
 ```
@@ -35,7 +36,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._errors import SDLCSError
-from ._options import EVENTS, FAMILYWISE, Events, Familywise, check_choice
+from ._options import EVENTS, FAMILYWISE, RNGS, Events, Familywise, Rng, check_choice
 from ._sequential import FAIL, INCONCLUSIVE, PASS
 
 if TYPE_CHECKING:  # the verifier (and JAX) load only when checks run
@@ -46,7 +47,7 @@ MAX_SEED = 2**63 - 1
 MAX_SAMPLES = 10**12
 DEFAULT_BUDGET = 200_000
 VERDICTS = (PASS, FAIL, INCONCLUSIVE)
-_KEYS = {"plan", "delta", "confidence", "max_samples", "seed", "events", "expect", "note"}
+_KEYS = {"plan", "delta", "confidence", "max_samples", "seed", "events", "rng", "expect", "note"}
 
 
 class ChecksFileError(SDLCSError, ValueError):
@@ -65,6 +66,7 @@ class CheckSpec:
     seed: int = 0
     events: Events = "all"
     note: str = ""
+    rng: Rng | None = None  # the entry's generator; None: the one the run is given
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,6 +142,8 @@ def _spec(path: Path, i: int, c: dict) -> CheckSpec:
             raise ChecksFileError(f"{where}.{key}: expected a number in (0, 1)")
     if c.get("events", "all") not in EVENTS:
         raise ChecksFileError(f"{where}.events: expected one of {EVENTS}")
+    if "rng" in c and c["rng"] not in RNGS:
+        raise ChecksFileError(f"{where}.rng: expected one of {RNGS}")
     if not isinstance(c.get("note", ""), str):
         raise ChecksFileError(f"{where}.note: expected a string")
     return CheckSpec(
@@ -151,6 +155,7 @@ def _spec(path: Path, i: int, c: dict) -> CheckSpec:
         seed=int(c.get("seed", 0)),
         events=c.get("events", "all"),
         note=c.get("note", ""),
+        rng=c.get("rng"),
     )
 
 
@@ -168,11 +173,14 @@ def run_checks(
     *,
     familywise: Familywise = "none",
     progress: bool | None = None,
+    rng: Rng = "threefry",
 ) -> list[CheckOutcome]:
-    """Run every check (plans already loaded and validated, in the order of `specs`)."""
+    """Run every check (plans already loaded and validated, in the order of `specs`); `rng`
+    is the generator of the entries that name none."""
     from ._verify import check
 
     check_choice("familywise", familywise, FAMILYWISE)
+    check_choice("rng", rng, RNGS)
     out = []
     for spec, plan in zip(specs, plans, strict=True):
         conf = corrected_confidence(spec.confidence, len(specs), familywise)
@@ -184,6 +192,7 @@ def run_checks(
             seed=spec.seed,
             events=spec.events,
             progress=progress,
+            rng=spec.rng or rng,
         )
         out.append(CheckOutcome(spec, result, conf))
     return out

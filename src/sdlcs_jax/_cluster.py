@@ -34,6 +34,7 @@ import numpy as np
 
 from . import _rollout, _runner, _verify
 from ._errors import PlanFileError
+from ._options import Rng
 from ._plan import Plan
 from ._plan_io import load_plan, parse_json, plan_from_dict, plan_to_dict
 
@@ -307,6 +308,7 @@ def check_many(
     task_samples: int = DEFAULT_TASK_SAMPLES,
     workers: Sequence[str] | None = None,
     lookahead: int = 1,
+    rng: Rng = "threefry",
 ) -> list[_verify.CheckResult]:
     """The sequential `check` of every plan, its samples counted on the cluster of `client`.
 
@@ -314,24 +316,25 @@ def check_many(
     of exactly its first samples, so verdicts, samples used and intervals are those of `check`
     in one process with the same seed. The plans are checked concurrently (one client thread
     each, at most 16); each keeps `lookahead` segments in flight and cancels them once decided.
+    `rng`: the generator, as for `check`.
     """
 
     def one(p: Plan | str | os.PathLike) -> _verify.CheckResult:
         text, copy = _local_copy(p)
         made: list[_ClusterRunner] = []
 
-        def factory(plan, seed_, events_, solver, chunk_size_, stops, count=False):
+        def factory(plan, seed_, events_, solver, chunk_size_, stops, count=False, rng=rng):
             made.append(
                 _ClusterRunner(plan, seed_, events_, chunk_size_, stops, count, client=client,
                                text=text, task_samples=task_samples, lookahead=lookahead,
-                               workers=workers)
+                               workers=workers, rng=rng)
             )  # fmt: skip
             return made[-1]
 
         try:
             return _verify.check(
                 copy, delta, confidence=confidence, max_samples=max_samples, seed=seed,
-                events=events, chunk_size=chunk_size, progress=False, _runner=factory,
+                events=events, chunk_size=chunk_size, progress=False, _runner=factory, rng=rng,
             )  # fmt: skip
         finally:
             for r in made:

@@ -26,6 +26,8 @@ docs/generators.md for how the verifier assigns the counter ranges, and the meas
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -87,6 +89,34 @@ def ndtri_fast(p):
     return num / den
 
 
+#: The far tail's bound for `ndtri_block`: where min(p, 1 - p) >= NEAR_MIN, s < 5 in AS 241
+#: (-log(NEAR_MIN) = 25 - log 2), so only the central and the first tail branch apply.
+NEAR_MIN = 2.0 * math.exp(-25.0)
+
+
+def ndtri_near(p):
+    r"""`ndtri_fast` without AS 241's far tail (s > 5): valid only where
+    $\min(p, 1 - p) \ge$ `NEAR_MIN` (to about 1e-16 relative there, tests/test_rng.py)."""
+    q = p - 0.5
+    r = 0.180625 - q * q
+    t = jnp.sqrt(-vector_log(jnp.minimum(p, 1.0 - p))) - 1.6
+    tail_num, tail_den = _poly(_C, t), _poly(_D, t)
+    central = jnp.abs(q) <= 0.425
+    num = jnp.where(central, q * _poly(_A, r), jnp.where(q < 0, -tail_num, tail_num))
+    den = jnp.where(central, _poly(_B, r), tail_den)
+    return num / den
+
+
+def ndtri_block(p):
+    r"""$\Phi^{-1}$ of a whole block `p` at once: `ndtri_near` where every value of the block
+    lies in [`NEAR_MIN`, 1 - `NEAR_MIN`], else `ndtri_fast` for the whole block. A block's
+    numbers depend on that block alone (never on the chunk or device that computes it), the
+    far tail stays exact, and the far branch's two polynomials are evaluated only in the
+    blocks that need them (probability 2.4e-6 for the cartpole's 43,008 normals per block)."""
+    far = jnp.any(jnp.minimum(p, 1.0 - p) < NEAR_MIN)
+    return jax.lax.cond(far, ndtri_fast, ndtri_near, p)
+
+
 # fdlibm's e_log.c (Sun Microsystems, 1993): ln 2 split in two, and the minimax polynomial of
 # (log(1+f) - 2s - s^3 ...) in s = f / (2 + f), error below 1 ulp.
 _LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
@@ -131,6 +161,18 @@ def normal(key, shape) -> jax.Array:
     return ndtri(uniform_open(jax.random.bits(key, shape, jnp.uint64)))
 
 
+def normal_fast(key, shape) -> jax.Array:
+    """`normal`'s uniforms (the same threefry bits of `key`) inverted by `ndtri_block`: the
+    option `rng="threefry_fast"`, within a few ulp of `normal` (tests/test_rng.py)."""
+    return ndtri_block(_materialised(uniform_open(jax.random.bits(key, shape, jnp.uint64))))
+
+
+def _materialised(u):
+    """`u`, computed once into memory: without the barrier XLA re-computes the random bits in
+    every fusion that reads them (twice in the rollout: the logarithm's division and the rest)."""
+    return jax.lax.optimization_barrier(u)
+
+
 #: SplitMix64's increment (the golden gamma) and the multipliers of its finaliser (Mix13).
 SPLITMIX64_GAMMA = 0x9E3779B97F4A7C15
 _MIX1, _MIX2 = 0xBF58476D1CE4E5B9, 0x94D049BB133111EB
@@ -162,5 +204,5 @@ def splitmix64_seed(key) -> jax.Array:
 
 def splitmix64_normal(seed, first, shape) -> jax.Array:
     """Standard normal float64 draws of `shape` from SplitMix64 outputs `first` ..
-    (the same 52-bit open uniforms as `normal`, inverted by `ndtri_fast`)."""
-    return ndtri_fast(uniform_open(splitmix64_bits(seed, first, shape)))
+    (the same 52-bit open uniforms as `normal`, inverted by `ndtri_block`)."""
+    return ndtri_block(_materialised(uniform_open(splitmix64_bits(seed, first, shape))))

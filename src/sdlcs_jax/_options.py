@@ -77,8 +77,9 @@ STATE_CONSTRAINT_MODES: tuple[StateConstraints, ...] = get_args(StateConstraints
 
 
 #: The verifier's random-number generator: "threefry" (JAX's threefry2x32 keys, the default:
-#: every stored number) or "splitmix64" (SplitMix64 counters, faster; docs/generators.md).
-Rng = Literal["threefry", "splitmix64"]
+#: every stored number), "splitmix64" (SplitMix64 counters, faster) or "threefry_fast" (the
+#: default's threefry bits, inverted by the faster `ndtri_block`); docs/generators.md.
+Rng = Literal["threefry", "splitmix64", "threefry_fast"]
 RNGS: tuple[Rng, ...] = get_args(Rng)
 
 

@@ -151,8 +151,11 @@ class CheckResult:
     seed: int
     events: str
     wall_s: float
+    rng: str = "threefry"  # the random-number generator (`_options.RNGS`)
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
         out["ci"] = list(self.ci)
+        if self.rng == "threefry":  # a non-default generator only: as it always was
+            del out["rng"]
         return out

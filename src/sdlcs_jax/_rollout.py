@@ -10,8 +10,9 @@ Randomness. Block `b` draws all its normals from `fold_in(key(seed), b)` (threef
 inverted exactly by `_normal.normal`): the numbers of sample `i` depend only on the seed and
 on `i`, never on the chunk size or the device count. Block indices, sample counts and counts
 are int64 (`block_key` folds in the high word of a block past 2^32). The option
-`rng="splitmix64"` (`RolloutSpec.rng`) draws block `b` from SplitMix64 counters instead
-(docs/generators.md); the same properties hold.
+`rng="splitmix64"` (`RolloutSpec.rng`) draws block `b` from SplitMix64 counters instead, and
+`rng="threefry_fast"` inverts threefry's bits faster (docs/generators.md); the same properties
+hold.
 
 Per-sample matrices. The model is evaluated per sample (`vmap(system.matrices)`), exactly as
 the physics says; only the entries that vary with the uncertain parameters are used per
@@ -36,7 +37,7 @@ from jax.sharding import PartitionSpec as P
 
 from . import lcp
 from ._lcs import LCS, LCS_FIELDS, SDLCS, contact_modes, psd_factor
-from ._normal import normal, splitmix64_normal, splitmix64_seed
+from ._normal import normal, normal_fast, splitmix64_normal, splitmix64_seed
 from ._options import EVENTS, RNGS, check_choice
 from ._task import Task
 from ._types import Array
@@ -266,11 +267,14 @@ def _draw(spec: RolloutSpec, key, block):
     threefry: from `block_key(key, block)`. splitmix64: SplitMix64 outputs
     `block * R * BLOCK` .. `(block + 1) * R * BLOCK - 1` (R normals per sample) of the seed
     `splitmix64_seed(key)`: the blocks tile one SplitMix64 sequence without overlap (distinct
-    counters below 2^64: `Runner` refuses sample counts past that; docs/generators.md)."""
+    counters below 2^64: `Runner` refuses sample counts past that; docs/generators.md).
+    threefry_fast: threefry's bits of `block_key(key, block)`, inverted by `ndtri_block`."""
     R, lanes = spec.normals_per_sample, BLOCK
     if spec.rng == "splitmix64":
         first = jnp.asarray(block, dtype=jnp.int64).astype(jnp.uint64) * jnp.uint64(R * lanes)
         n = splitmix64_normal(splitmix64_seed(key), first, (R, lanes))
+    elif spec.rng == "threefry_fast":
+        n = normal_fast(block_key(key, block), (R, lanes))
     else:
         n = normal(block_key(key, block), (R, lanes))
     nu_, r0 = len(spec.unc_names), spec.L0.shape[1]

@@ -91,9 +91,11 @@ def verify(
             `Margin`, `Regularised`). The samples are the same under every model (common
             random numbers); the noise-free replay uses the model too.
         rng: the random-number generator: "threefry" (default: JAX's threefry keys, one per
-            block; every stored number) or "splitmix64" (SplitMix64 counters, faster on the
-            CPU, other numbers of the same distribution; docs/generators.md). Either way the
-            numbers depend only on the seed and the sample, never on chunking or devices.
+            block; every stored number), "splitmix64" (SplitMix64 counters, faster on the
+            CPU, other numbers of the same distribution) or "threefry_fast" (threefry's bits,
+            a faster inversion: the default's normals to a few ulp); docs/generators.md.
+            Whichever, the numbers depend only on the seed and the sample, never on chunking
+            or devices.
         _runner: internal (`sdlcs_jax._cluster`): a `Runner` subclass whose chunks are
             counted elsewhere, e.g. on a Dask cluster.
 
@@ -254,6 +256,7 @@ def check(
     solver=None,
     progress: bool | None = None,
     _runner=None,
+    rng: Rng = "threefry",
 ) -> CheckResult:
     r"""Sequentially test $P(\text{violation}) \le \Delta$; stop as soon as it is decided.
 
@@ -274,8 +277,9 @@ def check(
             methods in `UNPROMISED_METHODS`).
         confidence: 1 - the error probability of a decision.
         max_samples: the sample budget.
-        seed, events, chunk_size, solver, progress, _runner: as for `verify` (the same seed
-            gives the same samples as `verify`: a check's samples are the first of verify's).
+        seed, events, chunk_size, solver, progress, _runner, rng: as for `verify` (the same
+            seed and rng give the same samples as `verify`: a check's samples are the first
+            of verify's).
 
     Returns:
         A `CheckResult` with the verdict, the interval at the stopping time, the looks taken
@@ -294,10 +298,13 @@ def check(
     if not (0 < delta < 1):
         raise ValueError(f"delta: expected a probability in (0, 1), got {delta!r}")
     _validate(max_samples, confidence, events)
+    check_choice("rng", rng, RNGS)
     test = SequentialTest(delta, confidence)
     looks = look_schedule(int(max_samples))
     t0 = time.perf_counter()
-    runner = (_runner or Runner)(plan, seed, events, solver, chunk_size, looks, count=False)
+    runner = (_runner or Runner)(
+        plan, seed, events, solver, chunk_size, looks, count=False, rng=rng
+    )
     bar = _Progress(max_samples, f"check {plan.system.name}", progress)
     decision, taken = None, 0
     while taken < len(looks):
@@ -330,6 +337,7 @@ def check(
         seed=int(seed),
         events=events,
         wall_s=time.perf_counter() - t0,
+        rng=rng,
     )
 
 

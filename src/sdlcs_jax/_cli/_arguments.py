@@ -35,6 +35,13 @@ from ._common import (
     unit_arg,
 )
 
+RNG_HELP = (
+    "random-number generator: threefry (default; every stored number), splitmix64 "
+    "(SplitMix64 counters: fastest on the CPU, other samples of the same distribution) or "
+    "threefry_fast (threefry's bits, a faster inversion: the default's samples to a few ulp); "
+    "docs/generators.md"
+)
+
 EXAMPLES = {
     "plan": "sdlcs plan sliding_box --delta 0.1 -o verify/plans/sliding_box_miqpcc_d0.1.json",
     "verify": "sdlcs verify verify/plans --samples 100000 --json report.json",
@@ -260,9 +267,7 @@ def parser() -> argparse.ArgumentParser:
         "--rng",
         choices=RNGS,
         default="threefry",
-        help="random-number generator: threefry (default; every stored number) or splitmix64 "
-        "(SplitMix64 counters: faster on the CPU, other samples of the same distribution; "
-        "docs/generators.md)",
+        help=RNG_HELP,
     )
     ve.add_argument("--quiet", action="store_true", help="no progress bars")
     where = ve.add_mutually_exclusive_group()
@@ -308,8 +313,9 @@ def parser() -> argparse.ArgumentParser:
         "run the sequential CI checks of a checks.toml",
         """\
         Each [[check]] entry names a plan (relative to the TOML file), the bound delta
-        (default: the plan's Delta), confidence, max_samples, seed, events and the
-        expected verdict (PASS, FAIL or INCONCLUSIVE). The anytime-valid sequential test
+        (default: the plan's Delta), confidence, max_samples, seed, events, rng (optional:
+        the generator of its samples, default --rng) and the expected verdict (PASS, FAIL
+        or INCONCLUSIVE). The anytime-valid sequential test
         looks at fixed sample counts (1024 * ceil(2^(j/4)), then max_samples) and stops as
         soon as it decides; a decision is wrong with probability at most 1 - confidence.
         Each row shows the samples and looks used and the confidence sequence's interval
@@ -330,6 +336,12 @@ def parser() -> argparse.ArgumentParser:
         default="none",
         help="bonferroni: test each of the m entries at (1 - confidence) / m, so that the "
         "probability of any wrong verdict in the file is at most 1 - confidence",
+    )
+    ch.add_argument(
+        "--rng",
+        choices=RNGS,
+        default="threefry",
+        help=RNG_HELP + "; for the entries without an rng field of their own",
     )
     ch.add_argument(
         "--json",

@@ -55,7 +55,9 @@ def cmd_check(args) -> int:
             )
     if args.report:
         report_ready(args.report, 0)
-    outcomes = run_checks(specs, plans, familywise=args.familywise, progress=progress_arg(args))
+    outcomes = run_checks(
+        specs, plans, familywise=args.familywise, progress=progress_arg(args), rng=args.rng
+    )
     rows = []
     for o in outcomes:
         r = o.result
@@ -86,6 +88,9 @@ def cmd_check(args) -> int:
         "",
     ]
     print(table(rows, header))
+    used = sorted({o.result.rng for o in outcomes})
+    if used != ["threefry"]:
+        print(f"Random numbers: {', '.join(used)} (docs/generators.md); the default is threefry.")
     matched = sum(o.as_expected for o in outcomes)
     contradictions = sum(o.contradicts for o in outcomes)
     undecided = len(outcomes) - matched - contradictions

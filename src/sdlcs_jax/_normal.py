@@ -16,11 +16,13 @@ gamma $\gamma$ = 0x9E3779B97F4A7C15: exactly the sequential SplitMix64 generator
 Lea & Flood (OOPSLA 2014; Java's `SplittableRandom`) seeded with $s$, which passes TestU01's
 BigCrush (ibid.). Written in jnp it costs two 64-bit multiplies (vectorised with AVX-512DQ),
 three shifts and three xors per 64 bits, against threefry's twenty rounds. Its normals are
-inverted by `ndtri_fast`: the same AS 241 with one division instead of three, and the tail's
-logarithm by `vector_log` (fdlibm's algorithm in vector arithmetic, within 1 ulp) instead of
-XLA's float64 `log`, which on the CPU is a scalar libm call per element. Neither change is
-bit-identical to `ndtri` once compiled (XLA fuses the two forms differently: 1-ulp differences
-in about 5 % of values), so the default keeps `ndtri` and every stored number. See
+inverted by `ndtri_block`: `ndtri_fast` (the same AS 241 with one division instead of three,
+and the tail's logarithm by `vector_log`, fdlibm's algorithm in vector arithmetic, within
+1 ulp, instead of XLA's float64 `log`, which on the CPU is a scalar libm call per element),
+whose far tail (s > 5) is evaluated only in a block that has such a value. None of this is
+bit-identical to `ndtri` once compiled (XLA fuses the forms differently: 1-ulp differences in
+about 5 % of values), so the default keeps `ndtri` and every stored number; the option
+`rng="threefry_fast"` is the default's threefry bits with `ndtri_block`. See
 docs/generators.md for how the verifier assigns the counter ranges, and the measurements.
 """
 

@@ -83,6 +83,31 @@ def splitmix64_no_barrier(seed, first, shape):
     return _normal.ndtri_block(_normal.uniform_open(_normal.splitmix64_bits(seed, first, shape)))
 
 
+def _ndtri_near_one_rational(p):
+    """`ndtri_near` with the central and the near-tail rationals as one, its coefficients
+    selected per lane (one Horner pair instead of two)."""
+    q = p - 0.5
+    s = jnp.sqrt(-_normal.vector_log(jnp.minimum(p, 1.0 - p)))
+    central = jnp.abs(q) <= 0.425
+    x = jnp.where(central, 0.180625 - q * q, s - 1.6)
+
+    def poly(c1, c2):
+        acc = jnp.where(central, c1[-1], c2[-1])
+        for a, b in zip(reversed(c1[:-1]), reversed(c2[:-1]), strict=True):
+            acc = acc * x + jnp.where(central, a, b)
+        return acc
+
+    sign = jnp.where(central, q, jnp.where(q < 0, -1.0, 1.0))
+    return sign * poly(_normal._A, _normal._C) / poly(_normal._B, _normal._D)
+
+
+def splitmix64_one_rational(seed, first, shape):
+    """The option with `_ndtri_near_one_rational` as its near branch."""
+    u = lax.optimization_barrier(_normal.uniform_open(_normal.splitmix64_bits(seed, first, shape)))
+    far = jnp.any(jnp.minimum(u, 1.0 - u) < _normal.NEAR_MIN)
+    return lax.cond(far, _normal.ndtri_fast, _ndtri_near_one_rational, u)
+
+
 def _lax_with_unroll(unroll: int):
     """`jax.lax` with `scan(..., unroll=unroll)`, to patch into `_rollout`."""
     names = {n: getattr(lax, n) for n in dir(lax) if not n.startswith("__")}
@@ -156,13 +181,15 @@ def variant_table(spec) -> dict:
         "threefry_ndtri_fast": (spec, "threefry2x32", {"normal": threefry_ndtri_fast}),
         "splitmix64_ndtri": (splitmix, "threefry2x32", {"splitmix64_normal": splitmix64_ndtri}),
         "splitmix64_scan_unroll_2": (splitmix, "threefry2x32", {"lax": _lax_with_unroll(2)}),
+        "splitmix64_one_rational": (splitmix, "threefry2x32",
+                                    {"splitmix64_normal": splitmix64_one_rational}),
         **{impl: (spec, impl, None) for impl in IMPLS},
         "threefry_normals_from_32_bits": (spec, "threefry2x32", {"normal": normal_32}),
     }  # fmt: skip
 
 
 VARIANTS = (*OPTIONS, "splitmix64_last_stop", "splitmix64_no_barrier", "threefry_ndtri_fast",
-            "splitmix64_ndtri", "splitmix64_scan_unroll_2", *IMPLS,
+            "splitmix64_ndtri", "splitmix64_scan_unroll_2", "splitmix64_one_rational", *IMPLS,
             "threefry_normals_from_32_bits")  # fmt: skip
 
 

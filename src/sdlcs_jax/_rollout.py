@@ -124,7 +124,7 @@ def select_solver(F0: np.ndarray, varying: tuple, *, count: bool = True):
     mask = np.zeros(F0.shape, dtype=bool)
     for idx in varying:
         mask[idx] = True
-    return lcp.Auto(count=count).select(F0, varying=mask)
+    return lcp.Auto(count=count, bake=True).select(F0, varying=mask)
 
 
 def make_spec(
@@ -371,7 +371,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         return uk, jnp.stack(sat) if sat else jnp.zeros((0, lanes), dtype=bool)
 
     def step(carry, inp):
-        xk, any_l, failed, agree, multi = carry
+        xk, any_l, n_failed, agree, multi = carry
         if feedback:
             ubar, wk, vk, k_active, zk, Kk, xbar_k = inp
             uk, sat = policy(ubar, Kk, xbar_k, xk)
@@ -402,26 +402,29 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         agree = agree & (contact == zk[:, None])  # (nc, S)
         # -1 ("cannot tell") never counts; `Report` says None unless the solver counts
         multi = multi + jnp.sum((sol.stats["num_solutions"] > 1) & valid, dtype=jnp.int32)
-        out = (jnp.sum(bad & valid[None], axis=1), _event_any(spec, bad) & valid, ~ok & valid)
+        # the failed solves are counted per lane in the carry (one consumer of `ok`: XLA
+        # copies the solve into each consumer of its result)
+        out = (jnp.sum(bad & valid[None], axis=1), _event_any(spec, bad) & valid)
         if feedback:  # flags, counted once after the scan (no reduction per step)
             out = out + (sat,)
         if record:
             out = out + (jnp.stack(xk), sol.lam, sol.y)
-        return (x_next, any_l | bad, failed | ~ok, agree, multi), out
+        return (x_next, any_l | bad, n_failed + (~ok).astype(jnp.int32), agree, multi), out
 
     active = jnp.asarray(spec.active.T)  # (N+1, L)
     z = dyn["z"]
     init = (
         x,
         jnp.zeros((L, lanes), dtype=bool),
-        jnp.zeros((lanes,), dtype=bool),
+        jnp.zeros((lanes,), dtype=jnp.int32),
         jnp.ones((spec.nc, lanes), dtype=bool),
         jnp.zeros((), dtype=jnp.int32),
     )
     xs = (u, w_n, v_n, active[:-1], z) + ((dyn["K"], dyn["xbar"]) if feedback else ())
-    (xN, any_l, failed, agree, multi), outs = lax.scan(step, init, xs)
-    if feedback:  # the saturation flags (N, nu, S) sit after the first three outputs
-        sat_flags, outs = outs[3], outs[:3] + outs[4:]
+    (xN, any_l, n_failed, agree, multi), outs = lax.scan(step, init, xs)
+    failed = n_failed > 0
+    if feedback:  # the saturation flags (N, nu, S) sit after the first two outputs
+        sat_flags, outs = outs[2], outs[:2] + outs[3:]
         saturated = jnp.sum(sat_flags & valid[None, None], axis=-1, dtype=jnp.int32)
     else:
         saturated = jnp.zeros((spec.horizon, spec.nu), dtype=jnp.int32)
@@ -439,7 +442,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         violations=jnp.sum(joint),
         terminal_violations=jnp.sum(joint_terminal),
         lcp_failures=jnp.sum(failed & valid),
-        failed_solves=jnp.sum(outs[2]),
+        failed_solves=jnp.sum(jnp.where(valid, n_failed, 0), dtype=jnp.sum(valid).dtype),
         mode_agree=jnp.sum(jnp.all(agree, axis=0) & valid),
         mode_agree_channel=jnp.sum(agree & valid[None], axis=1),
         mode_agree_acting=jnp.sum(
@@ -453,8 +456,8 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     )
     if not record:
         return counts
-    X = jnp.concatenate([outs[3], jnp.stack(xN)[None]], axis=0)  # (N+1, nx, S)
-    return counts, (X, outs[4], outs[5], joint)
+    X = jnp.concatenate([outs[2], jnp.stack(xN)[None]], axis=0)  # (N+1, nx, S)
+    return counts, (X, outs[3], outs[4], joint)
 
 
 def _event_any(spec, bad):

@@ -9,6 +9,7 @@ import jax
 import numpy as np
 
 from .._types import Array, Float
+from ._baked import bake
 from ._block import BlockTriangular, triangular_blocks
 from ._diagonal import Diagonal
 from ._enumeration import Enumeration
@@ -50,11 +51,21 @@ class Auto(AbstractLCPSolver):
     the nominal $F$ to `select` once (with `per_lane=True`) and uses the returned solver; the
     samples share the nominal's zero pattern and matrix class.
 
+    With `bake=True` (the verifier's choice), a block of $F$ that no problem changes (the
+    dual manipulators' friction block, inside `BlockTriangular`) gets
+    `Enumeration(matrix=<its entries>)` where its baked constants are exact (integer
+    minors, power-of-two coefficients): the same results bit for bit, its minors compiled in
+    as constants (faster in a rollout; a new compilation for each distinct matrix, so not
+    the default for `solve_lcp` on changing concrete matrices).
+
     Arguments:
         count: count distinct solutions (`stats["num_solutions"]`).
+        bake: bake the entries of constant blocks into the solver (see above; not with
+            `count`).
     """
 
     count: bool = eqx.field(static=True, default=False)
+    bake: bool = eqx.field(static=True, default=False)
 
     def select(
         self, F_example: Any, *, per_lane: bool | None = None, varying: Any = None
@@ -109,8 +120,11 @@ class Auto(AbstractLCPSolver):
         solvers, shared = [], []
         for block in blocks:
             ix = np.ix_(block, block)
-            solvers.append(self._one(F[ix], varying[ix], pattern[ix]))
+            solver = self._one(F[ix], varying[ix], pattern[ix])
             shared.append(not varying[block].any())  # the block's rows, coupling included
+            if self.bake and shared[-1] and isinstance(solver, Enumeration):
+                solver = _baked(solver, F[ix])
+            solvers.append(solver)
         return BlockTriangular(tuple(map(tuple, blocks)), tuple(solvers), tuple(shared))
 
     def default(self, n: int) -> AbstractLCPSolver:
@@ -137,6 +151,16 @@ class Auto(AbstractLCPSolver):
     def compute(self, state: Any, q: Float[Array, " n *batch"]) -> Solution:
         solver, inner = state
         return solver.compute(inner, q)
+
+
+def _baked(solver: Enumeration, F: np.ndarray) -> Enumeration:
+    """`solver` with the block's matrix baked in, where every lane of F (n, n, B) has it."""
+    if solver.count or not np.all(F == F[..., :1]) or not np.all(np.isfinite(F)):
+        return solver
+    matrix = tuple(tuple(float(v) for v in row) for row in F[..., 0])
+    if not bake(matrix, solver.pivot_tol, solver.tol).exact:
+        return solver  # bit-identical results only with exact constants (`_baked.py`)
+    return Enumeration(zeros=solver.zeros, matrix=matrix)
 
 
 def _positive_diagonal(F: np.ndarray, pattern: np.ndarray) -> bool:

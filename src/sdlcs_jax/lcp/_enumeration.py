@@ -26,6 +26,7 @@ import numpy as np
 from jax import lax
 
 from .._types import Array, Float
+from ._baked import Baked, Matrix, bake, baked_compute, baked_init, matrix_zeros
 from ._solution import RESULTS, Solution, code, results_from_codes
 from ._solver import AbstractLCPSolver, batch_shape, f_scale, is_finite, q_scale
 
@@ -170,6 +171,12 @@ def _minors(n: int, zeros: frozenset[tuple[int, int]]) -> _Minors:
     return _Minors(n, zeros)
 
 
+def minor_tables(n: int, zeros: frozenset[tuple[int, int]]) -> _Minors:
+    """The index tables of the enumeration for size `n` and the zero pattern `zeros`
+    (cached; shared with the baked path, `_baked.py`)."""
+    return _minors(n, zeros)
+
+
 class Enumeration(AbstractLCPSolver):
     r"""Examine every complementary basis; return the most preferred feasible one.
 
@@ -197,6 +204,13 @@ class Enumeration(AbstractLCPSolver):
             pattern: `Auto().select` fills it from its example). They are skipped at trace
             time; a problem whose $F$ is non-zero there gets `RESULTS.wrong_structure`.
         chunk: lanes per chunk in `solve_lcp_batch` (None: the measured default for n).
+        matrix: a concrete $F$ (a tuple of rows) that every problem has: its minors are
+            baked into the trace as constants (`_baked.py`), with the same results as
+            without it on that $F$ (a zero may differ in sign) and faster inside a rollout;
+            `zeros` defaults to its exact zeros. A problem with another $F$ gets
+            `RESULTS.wrong_structure`. Not with `count`. Each distinct matrix is a new
+            compilation: `Auto(bake=True)` uses it for the blocks of $F$ that no sample
+            changes.
     """
 
     count: bool = eqx.field(static=True, default=False)
@@ -204,12 +218,28 @@ class Enumeration(AbstractLCPSolver):
     tol: float = eqx.field(static=True, default=1e-10)
     zeros: tuple[tuple[int, int], ...] = eqx.field(static=True, default=())
     chunk: int | None = eqx.field(static=True, default=None)
+    matrix: Matrix | None = eqx.field(static=True, default=None)
 
     def __check_init__(self):
         if not (self.pivot_tol >= 0 and self.tol >= 0):
             raise ValueError(
                 f"Enumeration: pivot_tol and tol must be >= 0, got {self.pivot_tol}, {self.tol}"
             )
+        if self.matrix is not None:
+            M = np.asarray(self.matrix, dtype=np.float64)
+            if M.ndim != 2 or M.shape[0] != M.shape[1] or not np.all(np.isfinite(M)):
+                raise ValueError(
+                    f"Enumeration.matrix: expected a square matrix of finite numbers, got "
+                    f"shape {M.shape}"
+                )
+            if self.count:
+                raise ValueError("Enumeration: matrix= does not count solutions (count=False)")
+            exact = set(matrix_zeros(self.matrix))
+            if not {tuple(z) for z in self.zeros} <= exact:
+                raise ValueError(
+                    f"Enumeration.zeros: entries {sorted(set(self.zeros) - exact)} are not "
+                    "zeros of matrix"
+                )
 
     def chunk_size(self, n: int) -> int | None:
         if self.chunk is not None:
@@ -231,8 +261,20 @@ class Enumeration(AbstractLCPSolver):
     def counts_solutions(self) -> bool:
         return self.count
 
+    def _baked(self, n: int) -> Baked:
+        assert self.matrix is not None
+        if n != len(self.matrix):
+            raise ValueError(
+                f"Enumeration.matrix: {len(self.matrix)}x{len(self.matrix)}, F {n}x{n}"
+            )
+        self._minors(n)  # the size check
+        return bake(self.matrix, self.pivot_tol, self.tol)
+
     def init(self, F: Float[Array, " n n *batch"]) -> dict[str, Any]:
         n = F.shape[0]
+        if self.matrix is not None:
+            self._baked(n)
+            return baked_init(self.matrix, F)
         minors = self._minors(n)
         fb = F.shape[2:]
         col = (slice(None),) + (None,) * len(fb)  # a static per-row vector against F's batch
@@ -265,6 +307,8 @@ class Enumeration(AbstractLCPSolver):
         return dict(F=F, table=table, det=det, ok=ok, pattern_ok=pattern_ok, f_scale=f_scale(F))
 
     def compute(self, state: dict[str, Any], q: Float[Array, " n *batch"]) -> Solution:
+        if self.matrix is not None:
+            return baked_compute(self._baked(q.shape[0]), self.tol, state, q)
         F, table, det, ok = state["F"], state["table"], state["det"], state["ok"]
         n = F.shape[0]
         minors = self._minors(n)

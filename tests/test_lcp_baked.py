@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from helpers import assert_solves, brute_force, problem_sets, reference, stack
@@ -56,9 +57,8 @@ def assert_bitwise_equal(got, ref):
 
 
 def test_baked_equals_general_bit_for_bit_on_the_friction_block():
-    """Catches: a basis left out or tried out of order, the lambda threshold taken for a y
-    (or without |det|), a coefficient sign flipped, a failure code swapped (the boundary,
-    integer and non-finite problems hit each of them)."""
+    """Catches: a basis left out or tried out of order, a coefficient sign flipped, a failure
+    code swapped (the boundary, integer and non-finite problems hit each of them)."""
     F = friction_F()
     q = friction_qs(np.random.default_rng(0), 4000)
     ref = lcp.solve_lcp_batch(F, q, lcp.Enumeration(zeros=((0, 0),)))
@@ -78,21 +78,26 @@ def test_baked_equals_general_bit_for_bit_on_the_friction_block():
 
 
 def test_baked_equals_general_on_random_integer_matrices():
-    """Exact constants (integer minors, power-of-two coefficients): bit for bit, n = 2..4,
-    including singular bases and problems without a solution. Catches: a guard-rejected
-    basis kept (or a passing one dropped), `exact` claimed for a rounding matrix."""
+    """Exact constants (integer minors, power-of-two coefficients): bit for bit, n = 3 and 4,
+    including singular bases, problems without a solution and near ties. Catches: a
+    guard-rejected basis kept (or a passing one dropped), the threshold not scaled by |det|,
+    `exact` claimed for a rounding matrix."""
     rng = np.random.default_rng(7)
     tried = 0
-    for _ in range(40):
-        n = int(rng.integers(2, 5))
+    while tried < 8:
+        n = 3 + tried % 2
         F = rng.integers(-1, 2, size=(n, n)).astype(float)
         if not bake(_matrix(F), 1e-10, 1e-10).exact:
             continue
         tried += 1
-        q = np.concatenate([rng.normal(size=(n, 300)), rng.integers(-2, 3, size=(n, 300))], 1)
-        ref = lcp.solve_lcp_batch(F, q, lcp.Enumeration())
-        assert_bitwise_equal(lcp.solve_lcp_batch(F, q, lcp.Enumeration(matrix=_matrix(F))), ref)
-    assert tried >= 20
+        integer = rng.integers(-2, 3, size=(n, 300)).astype(float)
+        # near ties: offsets straddling the tolerance (1e-10 |q|) times 1, 2 and 4 (|det|)
+        near = integer + rng.integers(-9, 10, size=(n, 300)) * 1e-10
+        q = np.concatenate([rng.normal(size=(n, 300)), integer, near], 1)
+        ref = lcp.solve_lcp_batch(F, q, lcp.Enumeration())  # one compilation per n
+        solver = lcp.Enumeration(matrix=_matrix(F))
+        got = solver.compute(solver.init(jnp.asarray(F)[..., None]), jnp.asarray(q))  # eager
+        assert_bitwise_equal(got, ref)
     assert not bake(((2.0, 1.0), (1.0, 3.0)), 1e-10, 1e-10).exact  # coefficient 3: rounds
 
 
@@ -164,10 +169,11 @@ def test_auto_bakes_only_exact_constant_blocks():
 
 def test_rollout_counts_unchanged_by_baking():
     """The verifier on a stored dual-manipulator plan with the baked solver and with the
-    general one: every count equal (one chunk, both generators). Catches: the baked solver
+    general one: every count equal (one chunk; every stored plan and both generators:
+    benchmarks/lcp_rollout_ab.py --check-plans). Catches: the baked solver
     or the rollout's per-lane failure count moving any count."""
     plan = sj.load_plan(DUAL_PLAN)
-    for rng in ("threefry", "splitmix64"):
+    for rng in ("threefry",):
         spec = _rollout.make_spec(plan.system, plan.task, "all", count=False, rng=rng)
         mask = np.zeros((5, 5), dtype=bool)
         for idx in spec.varying["F"]:

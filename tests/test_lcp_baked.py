@@ -121,7 +121,8 @@ def test_baked_against_the_brute_force_reference(set_name):
 
 
 def test_another_F_is_wrong_structure_and_single_problems_work():
-    """Catches: the matrix check skipped (a baked solver silently solving another F)."""
+    """Catches: the matrix check skipped (a baked solver silently solving another F), in the
+    block and in the baked coupling."""
     F = friction_F()
     solver = lcp.Enumeration(matrix=_matrix(F))
     q = np.array([0.981, 0.3, -0.3])
@@ -132,6 +133,15 @@ def test_another_F_is_wrong_structure_and_single_problems_work():
     other = F.copy()
     other[1, 1] = 2.0
     assert lcp.solve_lcp(other, q, solver).result == RESULTS.wrong_structure
+    # the baked coupling of BlockTriangular (the arm forces in the friction rows) likewise
+    F5 = np.asarray(systems.get("dual_manipulators")[0].nominal.F)
+    blocks = lcp.Auto(bake=True).select(F5, varying=DUAL_VARYING)
+    assert blocks.coupling[2] == ((0.0, 0.0), (1.0, -1.0), (-1.0, 1.0))
+    q5 = np.array([-0.001, 0.002, 0.981, 0.0, 0.0])
+    assert lcp.solve_lcp(F5, q5, blocks).result == RESULTS.successful
+    moved = F5.copy()
+    moved[3, 0] = 0.5
+    assert lcp.solve_lcp(moved, q5, blocks).result == RESULTS.wrong_structure
 
 
 def test_argument_errors():

@@ -117,15 +117,27 @@ class Auto(AbstractLCPSolver):
 
     def _blocks(self, F, varying, pattern, blocks) -> AbstractLCPSolver:
         """A `BlockTriangular` solver, one `_one` choice per block."""
-        solvers, shared = [], []
+        solvers, shared, coupling = [], [], []
+        earlier: list[int] = []
         for block in blocks:
             ix = np.ix_(block, block)
             solver = self._one(F[ix], varying[ix], pattern[ix])
             shared.append(not varying[block].any())  # the block's rows, coupling included
+            C = None
             if self.bake and shared[-1] and isinstance(solver, Enumeration):
                 solver = _baked(solver, F[ix])
+                if solver.matrix is not None and earlier:
+                    C = F[np.ix_(block, earlier)]
+                    C = tuple(tuple(float(v) for v in row) for row in C[..., 0])
             solvers.append(solver)
-        return BlockTriangular(tuple(map(tuple, blocks)), tuple(solvers), tuple(shared))
+            coupling.append(C)
+            earlier += list(block)
+        return BlockTriangular(
+            tuple(map(tuple, blocks)),
+            tuple(solvers),
+            tuple(shared),
+            tuple(coupling) if any(c is not None for c in coupling) else None,
+        )
 
     def default(self, n: int) -> AbstractLCPSolver:
         """The solver used when F is traced (its structure unknown)."""

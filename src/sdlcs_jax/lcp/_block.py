@@ -85,6 +85,11 @@ class BlockTriangular(AbstractLCPSolver):
             earlier blocks) are the same for every problem of a batch; such a block is
             solved with the first problem's $F$, i.e. as a shared $F$.
 
+        coupling: optional, per block, the concrete coupling $F_{I_b, I_{<b}}$ (rows of
+            Python floats) or None: baked in as constants (a zero term dropped, $\pm 1$ a
+            sign; the same numbers), `Auto(bake=True)`'s choice for constant blocks. A
+            problem whose $F$ differs there gets `RESULTS.wrong_structure`.
+
     `num_solutions` is the product of the blocks' counts where every block before the last
     with a count has a unique solution (exact then), and -1 otherwise.
     """
@@ -92,6 +97,9 @@ class BlockTriangular(AbstractLCPSolver):
     blocks: tuple[tuple[int, ...], ...] = eqx.field(static=True)
     solvers: tuple[AbstractLCPSolver, ...]
     shared: tuple[bool, ...] = eqx.field(static=True)
+    coupling: tuple[tuple[tuple[float, ...], ...] | None, ...] | None = eqx.field(
+        static=True, default=None
+    )
 
     def __check_init__(self):
         flat = sorted(i for b in self.blocks for i in b)
@@ -111,8 +119,15 @@ class BlockTriangular(AbstractLCPSolver):
 
     def init(self, F: Float[Array, " n n *batch"]) -> Any:
         states, couplings = [], []
+        same = jnp.ones(F.shape[2:], bool)
         earlier: tuple[int, ...] = ()
-        for block, solver, shared in zip(self.blocks, self.solvers, self.shared, strict=True):
+        for b, (block, solver, shared) in enumerate(
+            zip(self.blocks, self.solvers, self.shared, strict=True)
+        ):
+            baked = None if self.coupling is None else self.coupling[b]
+            for r, i in enumerate(block if baked is not None else ()):
+                for c, j in enumerate(earlier):
+                    same = same & (F[i, j] == baked[r][c])  # type: ignore[index]
             Fb = _take(F, block, block)
             C = _take(F, block, earlier) if earlier else None
             if shared and F.ndim > 2:
@@ -121,7 +136,7 @@ class BlockTriangular(AbstractLCPSolver):
             states.append(solver.init(Fb))
             couplings.append(C)
             earlier = earlier + block
-        return dict(F=F, states=states, couplings=couplings)
+        return dict(F=F, states=states, couplings=couplings, same=same)
 
     def compute(self, state: Any, q: Float[Array, " n *batch"]) -> Solution:
         n = q.shape[0]
@@ -136,11 +151,19 @@ class BlockTriangular(AbstractLCPSolver):
         earlier: tuple[int, ...] = ()
         for b, (block, solver) in enumerate(zip(self.blocks, self.solvers, strict=True)):
             qb = []
+            baked = None if self.coupling is None else self.coupling[b]
             for r, i in enumerate(block):
                 acc = q[i]
                 C = state["couplings"][b]
                 for c, j in enumerate(earlier):
-                    acc = acc + C[r, c] * lam[j]
+                    if baked is None:
+                        acc = acc + C[r, c] * lam[j]
+                    elif baked[r][c] == 1.0:  # the same bits as the product, without it
+                        acc = acc + lam[j]
+                    elif baked[r][c] == -1.0:
+                        acc = acc - lam[j]
+                    elif baked[r][c] != 0.0:  # a zero term: q + 0 * lam is q (or -0 for +0)
+                        acc = acc + baked[r][c] * lam[j]
                 qb.append(acc)
             sol = solver.compute(state["states"][b], jnp.stack(qb))
             for r, i in enumerate(block):
@@ -155,6 +178,8 @@ class BlockTriangular(AbstractLCPSolver):
             num = jnp.where(known, num * nb, -1)
             unique_so_far = unique_so_far & (nb == 1)
             earlier = earlier + block
+        if self.coupling is not None:
+            codes = jnp.where(state["same"], codes, code(RESULTS.wrong_structure))  # type: ignore[arg-type]
         lam_arr = jnp.broadcast_to(jnp.stack(lam), (n, *batch))
         y_arr = jnp.broadcast_to(jnp.stack(y), (n, *batch))
         stats = dict(steps=steps, num_solutions=num.astype(jnp.int32))

@@ -11,7 +11,8 @@ is the best of `--repeats` timed calls with `block_until_ready`.
 
 Writes benchmarks/results/lcp_throughput.json. Usage:
 
-    python benchmarks/lcp_throughput.py [--batch 100000] [--repeats 5] [--devices 1] [--out PATH]
+    python benchmarks/lcp_throughput.py [--quick] [--batch 100000] [--repeats 5] [--devices 1]
+        [--out PATH]
 
 `--devices D` (default: 2, or 1 on a 1-core machine) splits the host into D XLA CPU devices,
 one per core; every case runs on one device (one core) and sharded over all D with
@@ -42,8 +43,16 @@ def _parse():
         default=min(2, os.cpu_count() or 1),
         help="XLA CPU devices (one per core); every case runs on 1 and on all of them",
     )
-    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/lcp_throughput.json")
-    return parser.parse_args()
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument(
+        "--quick", action="store_true", help="batch 20000, 2 repeats (a smoke test; own JSON)"
+    )
+    args = parser.parse_args()
+    if args.quick:
+        args.batch, args.repeats, args.baseline = 20_000, 2, 300
+    name = "lcp_throughput_quick.json" if args.quick else "lcp_throughput.json"
+    args.out = args.out or ROOT / "benchmarks" / "results" / name
+    return args
 
 
 ARGS = _parse() if __name__ == "__main__" else None
@@ -119,6 +128,12 @@ def solvers(F_shared: np.ndarray, F: np.ndarray) -> dict:
     varying = np.any(F != F[..., :1], axis=-1) if F.ndim == 3 else np.zeros((n, n), bool)
     picked = lcp.Auto().select(F_shared, varying=varying)
     out[f"Auto.select(varying) -> {type(picked).__name__}"] = picked
+    if n > 2:  # the verifier's choice since stop 14: constant blocks baked (docs/lcp.md)
+        baked = lcp.Auto(bake=True).select(F_shared, varying=varying)
+        out[f"Auto(bake=True).select(varying) -> {type(baked).__name__}"] = baked
+        if F.ndim == 2:
+            matrix = tuple(tuple(float(v) for v in row) for row in F_shared)
+            out["Enumeration(matrix=F)"] = lcp.Enumeration(matrix=matrix)
     if n == 2:
         out.update({"Diagonal": lcp.Diagonal(), "PGS": lcp.PGS()})
     out.update(

@@ -183,6 +183,10 @@ def main() -> None:
                 "ratio_vs_baseline_threefry": med[v] / med[ref],
                 "cpu_ratio_vs_baseline_threefry": med_cpu[v] / med_cpu[ref],
                 "ratio_vs_baseline_same_rng": med[v] / med[f"baseline/{v.split('/')[1]}"],
+                # the ratio within each round (the same load), then its median
+                "round_ratio_median_vs_baseline_threefry": statistics.median(
+                    a / b for a, b in zip(wall[v], wall[ref], strict=True)
+                ),
                 "all_rollouts_per_s": wall[v],
                 "all_rollouts_per_cpu_s": cpu[v],
             }
@@ -193,7 +197,8 @@ def main() -> None:
         print(
             f"{v:22s} {med[v] / 1e6:6.3f} M/s x{r['ratio_vs_baseline_threefry']:.2f} "
             f"(same rng x{r['ratio_vs_baseline_same_rng']:.2f})  "
-            f"{med_cpu[v] / 1e6:6.3f} M/cpu-s x{r['cpu_ratio_vs_baseline_threefry']:.2f}",
+            f"{med_cpu[v] / 1e6:6.3f} M/cpu-s x{r['cpu_ratio_vs_baseline_threefry']:.2f}  "
+            f"round ratios' median x{r['round_ratio_median_vs_baseline_threefry']:.2f}",
             flush=True,
         )
     print("load average per round:", [round(x[0], 1) for x in load])

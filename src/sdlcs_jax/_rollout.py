@@ -119,7 +119,8 @@ def select_solver(F0: np.ndarray, varying: tuple, *, count: bool = True):
     """`lcp.Auto` for this system's F: its zero pattern, and whether entries vary per sample.
 
     Entries that vary with the uncertain parameters are never taken as structural zeros, even
-    where the nominal value is 0; blocks of F that do not vary are solved as a shared F.
+    where the nominal value is 0; blocks of F that do not vary are solved as a shared F, with
+    their entries baked in where that gives the same numbers (`Auto(bake=True)`, docs/lcp.md).
     """
     mask = np.zeros(F0.shape, dtype=bool)
     for idx in varying:

@@ -104,6 +104,15 @@ def test_certificate_seed_is_disjoint_and_checked(result):
         dataclasses.replace(c, seed=c.calibration_seeds[0]).check(DELTA)
 
 
+def test_race_is_refused_before_any_work():
+    """`certify(race=...)` is a clear ValueError at once: its re-plans start from a Plan
+    (warm_start), which `MIQPSettings` refuses with a race. Catches: the refusal coming
+    only after the first calibration (found in review: an uncaught ValueError from the
+    second MIQP), or race silently dropped."""
+    with pytest.raises(ValueError, match="race: certify's re-plans"):
+        sj.certify(SYSTEM, TASK, **SETTINGS, race=("erm", "nominal"))
+
+
 def test_same_seeds_same_plan(result):
     again = sj.certify(SYSTEM, TASK, **SETTINGS)
     np.testing.assert_array_equal(np.asarray(again.plan.u), np.asarray(result.plan.u))

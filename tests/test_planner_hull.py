@@ -119,6 +119,29 @@ def test_count_bounds_keep_every_cheap_sequence(short_box):
     assert np.any(lo > 0) or np.any(hi < N)
 
 
+def test_count_bounds_below_the_relaxation_are_trivial(short_box):
+    """A cutoff a little below the optimum (an incumbent costed to a looser tolerance, e.g.
+    unpolished) gives the trivial bounds (0, N), never an empty interval: SCIP would call
+    the feasible MIQP infeasible. At the optimum itself the bounds hold the optimal
+    sequence's counts.
+
+    Catches: returning the walked bounds with lo > hi (found in review: cutoff (1-1e-5)
+    times the optimum gave lo [3,3,1] > hi [2,2,0] at N = 3).
+    """
+    system, task, coef, costs, best = short_box
+    modes = step_modes(system, task, coef)
+    N, nc = task.horizon, system.nc
+    for cutoff in ((1 - 1e-5) * best, 0.5 * best):
+        lo, hi, _ = count_bounds(system, task, coef, modes, cutoff)
+        assert np.all(lo <= hi), (cutoff, lo, hi)
+    lo, hi, _ = count_bounds(system, task, coef, modes, 0.5 * best)
+    assert np.all(lo == 0) and np.all(hi == N)
+    lo, hi, _ = count_bounds(system, task, coef, modes, best)
+    optimal = [np.array(b).reshape(N, nc) for b, c in costs.items() if c <= best * (1 + 1e-9)]
+    for z in optimal:
+        assert np.all(lo <= z.sum(axis=0)) and np.all(z.sum(axis=0) <= hi)
+
+
 @pytest.mark.parametrize(
     "options", [dict(formulation="hull"), dict(formulation="hull", mode_counts=True), {}]
 )

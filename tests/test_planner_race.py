@@ -11,7 +11,7 @@ import signal
 import numpy as np
 import pytest
 
-from sdlcs_jax import PlanningError, load_plan, systems
+from sdlcs_jax import load_plan, systems
 from sdlcs_jax._lcs import affine_copy
 from sdlcs_jax._options import RACE_RUNS
 from sdlcs_jax.planners import MIQPSettings, plan_miqpcc
@@ -280,9 +280,11 @@ def test_a_crashed_child_does_not_lose_the_other_result():
 
 
 def test_every_child_crashing_is_a_clear_error():
-    """Both children killed: a PlanningError that names each run and what happened.
+    """Both children killed: a crash (RuntimeError, `sdlcs plan`'s crash status, not a
+    planning failure's) that names each run and what happened.
 
-    Catches: a race that returns nothing, hangs, or hides which runs failed.
+    Catches: a race that returns nothing, hangs, hides which runs failed, or reports lost
+    processes as a planning outcome.
     """
     system, task = systems.get("cartpole_softwalls", 0.5)
 
@@ -290,6 +292,9 @@ def test_every_child_crashing_is_a_clear_error():
         for pid in _busy():
             os.kill(pid, signal.SIGKILL)
 
-    with pytest.raises(PlanningError, match=r"race: every run failed \(erm: crashed: .*nominal"):
+    with pytest.raises(
+        RuntimeError,
+        match=r"race: every run failed, not by a planning outcome \(erm: crashed: .*nominal",
+    ):
         plan_miqpcc(system, task, time_limit=30, race=RUNS, progress=kill_all)
     assert _busy() == {}

@@ -141,3 +141,16 @@ def test_cplex_records_the_gap_it_achieved():
     exact = plan_miqpcc(system, task, solver="CPLEX", time_limit=60, mip_gap=1e-4)
     assert exact.status == "optimal" and exact.gap <= 1e-4
     assert abs(exact.objective - optimum) <= 1e-6 * optimum
+
+
+def test_cplex_bound_keeps_the_objectives_constant():
+    """CPLEX's best bound is in the problem's terms, the objective's constant included
+    (cvxpy takes it out before CPLEX sees the problem). Catches: the constant dropped (found
+    in review: min (x-3.2)^2 + 5 + y^2 over integer x gave the bound 0.54 for the value
+    5.54), which would make every gap of a problem with a constant wrong."""
+    x = cp.Variable(integer=True)
+    y = cp.Variable(2)
+    problem = cp.Problem(cp.Minimize(cp.square(x - 3.2) + 5 + cp.sum_squares(y)), [x <= 10])
+    info = solve(problem, solver="CPLEX", mip_gap=1e-6)
+    assert problem.value == pytest.approx(5.04, abs=1e-6)
+    assert info.gap <= 1e-5, info

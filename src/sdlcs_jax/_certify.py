@@ -171,6 +171,11 @@ def certify(
     check_choice("first_point", first_point, FIRST_POINTS)
     check_choice("replan", replan, REPLANS)
     check_choice("feedback", feedback, FEEDBACK_MODES)
+    if planner_options.get("race") is not None:
+        raise ValueError(
+            "race: certify's re-plans start from a Plan (warm_start), which a race does not "
+            "take; drop race (each MIQP runs in this process)"
+        )
     for name, v in (
         ("calibration_samples", calibration_samples),
         ("certificate_samples", certificate_samples),

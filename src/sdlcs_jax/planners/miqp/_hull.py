@@ -230,12 +230,16 @@ def count_bounds(
     with $L_i(c) \le J$ form an interval, found by walking out from the relaxation's own
     (fractional) count until $L_i$ exceeds $J$; a count outside it costs more than the
     incumbent, so no optimum has it. A solve that does not end "optimal" counts as $\le J$
-    (no information), and $J$ is loosened by $10^{-6}$ relative against the solver's
-    tolerance.
+    (no information), and $J$ is loosened by $10^{-6}$ relative and $10^{-7}$ absolute
+    against the solver's tolerance. A cutoff below the relaxation's own optimum, or a
+    channel whose interval comes out empty, can only come from a cost computed to a looser
+    tolerance than the relaxation's (e.g. an unpolished incumbent): no feasible point has
+    such a cost, so the bounds are the trivial ones (0, N) there, never an empty interval
+    that would make a feasible MIQP read "infeasible".
     """
     N, nc = task.horizon, system.nc
     cost, rows, z = relaxation(system, task, coef, modes)
-    limit = float(cutoff) * (1 + 1e-6) + 1e-9
+    limit = float(cutoff) * (1 + 1e-6) + 1e-7
     lo = np.zeros(nc, dtype=np.int64)
     hi = np.full(nc, N, dtype=np.int64)
     # one problem (compiled once): the counts between two parameter vectors
@@ -260,7 +264,8 @@ def count_bounds(
                 return None
         return float(problem.value) if problem.status == "optimal" else None
 
-    if value(None, 0) is None or z.value is None:
+    root = value(None, 0)
+    if root is None or z.value is None or root > limit:
         return lo, hi, solves
     centre = np.sum(z.value, axis=0)
 
@@ -277,4 +282,6 @@ def count_bounds(
         while c <= N and not above(i, c):
             c += 1
         hi[i] = c - 1
+        if lo[i] > hi[i]:  # no count within the cutoff: a tolerance artefact (docstring)
+            lo[i], hi[i] = 0, N
     return lo, hi, solves

@@ -290,12 +290,21 @@ def _bound(child: _Child) -> float:
     return child.bound if final is None else max(child.bound, final)
 
 
-def _failure(children: list[_Child]) -> PlanningError:
+#: the child's errors that are planning outcomes; any other is a crash (a bug, a lost
+#: process), which must not read as a planning failure (`sdlcs plan`'s exit status 1)
+_PLANNING_ERRORS = frozenset(
+    {"PlanningError", "NoIncumbentError", "InfeasibleError", "SolverError", "stopped"}
+)
+
+
+def _failure(children: list[_Child]) -> Exception:
     errors = [c.error for c in children if c.error is not None]
     lines = "; ".join(f"{c.run}: {c.error[0]}: {c.error[1]}" for c in children if c.error)
     kinds = {e[0] for e in errors}
     if kinds == {"NoIncumbentError"}:
         return NoIncumbentError(f"race: no run found a feasible point ({lines})")
+    if not kinds <= _PLANNING_ERRORS:
+        return RuntimeError(f"race: every run failed, not by a planning outcome ({lines})")
     return PlanningError(f"race: every run failed ({lines})")
 
 

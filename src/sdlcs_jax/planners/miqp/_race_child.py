@@ -107,23 +107,24 @@ def main() -> int:
         job = json.loads(line)
         ident = job["job"]
 
-        def send(message: dict[str, Any], ident=ident) -> None:
+        ended = [False]  # the result line is out (set before a pending SIGINT can land)
+
+        def send(message: dict[str, Any], ident=ident, ended=ended) -> None:
             text = json.dumps({"job": ident, **message}, default=float) + "\n"
             # a stop (SIGINT) must not cut a line in two: it waits until the line is out
             old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
             try:
                 proto.write(text)
                 proto.flush()
+                ended[0] = ended[0] or "result" in message
             finally:
                 signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
-        ended = False
         try:
             result = _solve(job, send)
             send({"result": result})
-            ended = True
         except KeyboardInterrupt:
-            if not ended:  # a stop after the result was out has nothing to report
+            if not ended[0]:  # a stop after the result was out has nothing to report
                 with contextlib.suppress(KeyboardInterrupt):
                     send({"error": {"type": "KeyboardInterrupt", "message": "stopped"}})
         except Exception as err:  # noqa: BLE001 - reported to the parent, which decides

@@ -305,6 +305,13 @@ def _solve_cplex(
         bound = float(model.solution.MIP.get_best_objective())
     except Exception:  # noqa: BLE001 - CPLEX raises its own error where no bound exists
         return None
-    offset = float(inverse[-1].get("offset", 0.0)) if isinstance(inverse[-1], dict) else 0.0
+    # cvxpy's value is CPLEX's objective plus the constant it took out of the objective;
+    # that constant is read off the point (no point: no bound in the problem's terms)
+    try:
+        offset = float(problem.value) - float(model.solution.get_objective_value())
+    except Exception:  # noqa: BLE001 - no point (CPLEX's error), or a value of None
+        return None
+    if isinstance(problem.objective, cp.Maximize):
+        return None  # the bound's sign and offset are not mapped for a maximisation
     bound += offset
     return bound if np.isfinite(bound) and abs(bound) < 1e19 else None

@@ -36,7 +36,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINE_REV = "3fb6ff4"
-SYSTEM = "dual_manipulators"
+SYSTEMS = {"dual_manipulators": 1.5e6, "cartpole_softwalls": 3.0e6}  # the targets
 RNGS = ("threefry", "splitmix64")
 BLOCK = 1024  # samples per block (`_rollout.BLOCK`, the same in both trees)
 
@@ -126,7 +126,15 @@ def main() -> None:
     ap.add_argument("--baseline", default=BASELINE_REV, help="the commit to measure against")
     ap.add_argument("--out", default=None)
     ap.add_argument("--check-plans", type=int, default=0, metavar="N")
+    ap.add_argument(
+        "--system",
+        choices=sorted(SYSTEMS),
+        default="dual_manipulators",
+        help="the benchmark whose first stored miqpcc plan is rolled out (default: the dual "
+        "manipulators; cartpole_softwalls: the 3 M/s target's A/B against the baseline commit)",
+    )
     args = ap.parse_args()
+    SYSTEM = args.system
     import sdlcs_jax as sj
 
     sj.use_host_devices()
@@ -151,7 +159,9 @@ def main() -> None:
     for name, entry in variants.items():
         ref = counts(trees["baseline"][name.split("/")[1]], 3)
         same[name] = counts(entry, 3) == ref
-        assert same[name], f"{name}: counts differ from the baseline's"
+        # the default's counts must not move; the splitmix64 option's normals moved in the
+        # last ulp at this change (docs/generators.md), so its equality is recorded only
+        assert same[name] or name.endswith("splitmix64"), f"{name}: counts differ"
     wall: dict[str, list[float]] = {v: [] for v in variants}
     cpu: dict[str, list[float]] = {v: [] for v in variants}
     load = []
@@ -172,7 +182,7 @@ def main() -> None:
         "baseline_commit": args.baseline,
         "rounds": rounds,
         "samples_per_measurement": calls * variants[ref][3] * BLOCK,
-        "target_rollouts_per_s": 1.5e6,
+        "target_rollouts_per_s": SYSTEMS[SYSTEM],
         "load_average_per_round": load,
         "variants": {
             v: {
@@ -202,7 +212,8 @@ def main() -> None:
             flush=True,
         )
     print("load average per round:", [round(x[0], 1) for x in load])
-    default = "lcp_rollout_ab_quick.json" if args.quick else "lcp_rollout_ab.json"
+    stem = "lcp_rollout_ab" if SYSTEM == "dual_manipulators" else f"rollout_ab_{SYSTEM}"
+    default = f"{stem}_quick.json" if args.quick else f"{stem}.json"
     out = Path(args.out) if args.out else ROOT / "benchmarks" / "results" / default
     out.write_text(json.dumps(result, indent=1) + "\n")
     print(f"wrote {out}")

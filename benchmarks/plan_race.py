@@ -30,7 +30,7 @@ import cvxpy as cp
 import numpy as np
 import pyscipopt
 from _machine import machine
-from plan_timeline import summarise
+from plan_timeline import recorder, summarise
 
 from sdlcs_jax import PlanningError, systems
 from sdlcs_jax.planners import plan_miqpcc
@@ -48,16 +48,7 @@ def variants(baseline: str, pairs: list[str]) -> dict[str, dict]:
 
 def run(name: str, delta: float, variant: str, settings: dict, limit: float) -> dict:
     system, task = systems.get(name, delta)
-    incumbents: list[tuple[float, float]] = []
-    bounds: list[tuple[float, float]] = []
-    t0 = time.perf_counter()
-
-    def progress(p) -> None:
-        now = time.perf_counter() - t0
-        if np.isfinite(p.incumbent) and (not incumbents or p.incumbent < incumbents[-1][1]):
-            incumbents.append((now, float(p.incumbent)))
-        if np.isfinite(p.bound) and (not bounds or p.bound > bounds[-1][1]):
-            bounds.append((now, float(p.bound)))
+    incumbents, bounds, progress, t0 = recorder()
 
     row: dict = {
         "system": name,

@@ -64,8 +64,9 @@ STRATEGIES = {
 DEFAULT_STRATEGIES = ["solver", "erm", "nominal", "nominal_t2", "conflict"]
 
 
-def run(name: str, delta: float, strategy: str, limit: float) -> dict:
-    system, task = systems.get(name, delta)
+def recorder():
+    """(incumbents, bounds, progress, t0): a planner's progress callback that keeps each
+    improving incumbent and bound with the seconds since this call (t0)."""
     incumbents: list[tuple[float, float]] = []
     bounds: list[tuple[float, float]] = []
     t0 = time.perf_counter()
@@ -76,6 +77,13 @@ def run(name: str, delta: float, strategy: str, limit: float) -> dict:
             incumbents.append((now, float(p.incumbent)))
         if np.isfinite(p.bound) and (not bounds or p.bound > bounds[-1][1]):
             bounds.append((now, float(p.bound)))
+
+    return incumbents, bounds, progress, t0
+
+
+def run(name: str, delta: float, strategy: str, limit: float) -> dict:
+    system, task = systems.get(name, delta)
+    incumbents, bounds, progress, t0 = recorder()
 
     row: dict = {
         "system": name,

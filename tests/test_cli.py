@@ -444,8 +444,8 @@ def test_plan_feedback_forces_reaches_the_planner(monkeypatch, capsys, tmp_path)
         assert not out.exists()
 
 
-def test_plan_race_reaches_the_planner(tmp_path, monkeypatch):
-    """Catches: --race parsed but not passed on, or passed where it is not asked for."""
+def _planner_options_seen(monkeypatch) -> list[dict]:
+    """The options each `sdlcs plan` call hands to `make_plan` (which then stops it)."""
     import sdlcs_jax.planners as planners
     from sdlcs_jax import PlanningError
 
@@ -456,6 +456,12 @@ def test_plan_race_reaches_the_planner(tmp_path, monkeypatch):
         raise PlanningError("stop here")
 
     monkeypatch.setattr(planners, "make_plan", fake)
+    return seen
+
+
+def test_plan_race_reaches_the_planner(tmp_path, monkeypatch):
+    """Catches: --race parsed but not passed on, or passed where it is not asked for."""
+    seen = _planner_options_seen(monkeypatch)
     argv = ["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(tmp_path / "r.json")]
     assert main([*argv, "--race", "erm,nominal"]) == 1
     assert main(argv) == 1
@@ -467,19 +473,11 @@ def test_plan_formulation_and_mode_counts_reach_the_planner(tmp_path, monkeypatc
     """Catches: --formulation / --mode-counts parsed but not passed on (or the registry
     dropping them: the MIQPCC would keep "big_m"), or passed when not asked for (the default
     plan's settings record would change)."""
-    import sdlcs_jax.planners as planners
-    from sdlcs_jax import PlanningError
     from sdlcs_jax.planners import planner_for
 
     p = planner_for("miqpcc", formulation="hull", mode_counts=True)
     assert p.settings.formulation == "hull" and p.settings.mode_counts is True
-    seen: list[dict] = []
-
-    def fake(system, task, method, **options):
-        seen.append(options)
-        raise PlanningError("stop here")
-
-    monkeypatch.setattr(planners, "make_plan", fake)
+    seen = _planner_options_seen(monkeypatch)
     argv = ["plan", "sliding_box", "--delta", "0.5", "-o", str(tmp_path / "b.json")]
     assert main([*argv, "--formulation", "hull", "--mode-counts"]) == 1
     assert main(argv) == 1

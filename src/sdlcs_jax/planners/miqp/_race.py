@@ -110,6 +110,10 @@ def _release(children: list[_Child]) -> None:
             w.busy = None
 
 
+#: the `MIQPSettings` fields the race sets itself in each child (every other is the caller's)
+_RACE_OWNED = frozenset({"race", "progress", "threads", "allocation", "options"})
+
+
 def _run_settings(settings, run: str) -> dict[str, Any]:
     """The child's `MIQPSettings` fields as plain data: the caller's, with `run`'s changes."""
     change = dict(RACE_SETTINGS[run])
@@ -119,26 +123,13 @@ def _run_settings(settings, run: str) -> dict[str, Any]:
     if "scip_params" in change:
         options["scip_params"] = {**options.get("scip_params", {}), **change.pop("scip_params")}
     fields = {
-        "solver": settings.solver,
-        "time_limit": settings.time_limit,
-        "mip_gap": settings.mip_gap,
-        "tighten": settings.tighten,
-        "tighten_rounds": settings.tighten_rounds,
-        "warm_start": settings.warm_start,
-        "warm_start_time": settings.warm_start_time,
-        "first_point": settings.first_point,
-        "first_point_time": settings.first_point_time,
-        "conflict_cuts": settings.conflict_cuts,
-        "formulation": settings.formulation,
-        "mode_counts": settings.mode_counts,
-        "contact": settings.contact,
-        "polish": settings.polish,
-        "verbose": settings.verbose,
-        "allocation": allocation_data(settings.allocation),
-        "options": options,
-        "threads": 1,
+        f.name: getattr(settings, f.name)
+        for f in dataclasses.fields(settings)
+        if f.name not in _RACE_OWNED
     }
-    fields.update(change)
+    fields.update(
+        allocation=allocation_data(settings.allocation), options=options, threads=1, **change
+    )
     return fields
 
 

@@ -57,6 +57,9 @@ STRATEGIES = {
     "counts_only": dict(first_point="erm", mode_counts=True),
     "nominal_hull": dict(first_point="nominal", formulation="hull", mode_counts=True),
     "solver_hull": dict(formulation="hull", mode_counts=True),
+    # one setting for every system: the hull and the counts where the contact rows do not
+    # depend on the states (D = 0, the box), the big-M rows elsewhere (`auto_formulation`)
+    "auto": dict(first_point="erm", formulation="auto", mode_counts="auto"),
     # the CPLEX Community Edition through cvxpy (pip install cplex), default settings
     # otherwise; no progress reports, so only the final point is timed (`history`: False)
     "cplex": dict(solver="CPLEX"),

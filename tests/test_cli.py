@@ -483,6 +483,9 @@ def test_plan_formulation_and_mode_counts_reach_the_planner(tmp_path, monkeypatc
     assert main(argv) == 1
     assert seen[0]["formulation"] == "hull" and seen[0]["mode_counts"] is True
     assert "formulation" not in seen[1] and "mode_counts" not in seen[1]
+    assert main([*argv, "--formulation", "auto", "--mode-counts", "auto"]) == 1
+    assert seen[2]["formulation"] == "auto" and seen[2]["mode_counts"] == "auto"
+    assert main([*argv, "--mode-counts", "yes"]) == 2  # 'auto' or nothing
 
 
 def test_plan_quiet_prints_nothing(capsys, tmp_path):

@@ -14,6 +14,7 @@ from sdlcs_jax.planners import plan_miqpcc
 from sdlcs_jax.planners.miqp import coefficients, tighten, with_cost_cutoff
 from sdlcs_jax.planners.miqp._first_point import ModeQP
 from sdlcs_jax.planners.miqp._hull import (
+    auto_formulation,
     count_bounds,
     relaxation,
     relaxation_bound,
@@ -143,13 +144,21 @@ def test_count_bounds_below_the_relaxation_are_trivial(short_box):
 
 
 @pytest.mark.parametrize(
-    "options", [dict(formulation="hull"), dict(formulation="hull", mode_counts=True), {}]
+    "options",
+    [
+        dict(formulation="hull"),
+        dict(formulation="hull", mode_counts=True),
+        dict(formulation="auto", mode_counts="auto"),
+        {},
+    ],
 )
 def test_same_optimum_as_enumeration(short_box, options):
-    """SCIP with the hull (and the counts) proves the enumerated optimum (to 1e-6), and the
-    plan records the options (the default plan records neither).
+    """SCIP with the hull (and the counts, and "auto", which takes both on the box) proves
+    the enumerated optimum (to 1e-6), and the plan records the options (the default plan
+    records neither) and, for "auto", what it took.
 
-    Catches: anything that cuts off the optimum or leaves its cost changed.
+    Catches: anything that cuts off the optimum or leaves its cost changed; "auto" taking
+    the big-M rows on the box (D = 0), or not recording what it took.
     """
     system, task, _, _, best = short_box
     plan = plan_miqpcc(system, task, time_limit=60, **options)
@@ -157,6 +166,48 @@ def test_same_optimum_as_enumeration(short_box, options):
     assert plan.objective == pytest.approx(best, rel=1e-6)
     assert plan.settings.get("formulation") == options.get("formulation")
     assert plan.settings.get("mode_counts") == options.get("mode_counts")
+    auto = options.get("formulation") == "auto"
+    assert plan.settings.get("formulation_taken") == ("hull" if auto else None)
+    assert plan.settings.get("mode_counts_taken") == (True if auto else None)
+
+
+class _Structure:
+    """What `auto_formulation` reads of a system: its nominal D."""
+
+    def __init__(self, D):
+        self.nominal = self
+        self.D = np.asarray(D, dtype=np.float64)
+
+    def as_dict(self):
+        return {"D": self.D}
+
+
+def test_auto_formulation_rule():
+    """ "auto" takes the hull and the counts exactly where D = 0: the sliding box, not the
+    cartpole or the dual manipulators (their contact rows hold the states); one nonzero
+    entry of D is enough for the big-M rows. Explicit choices pass through as given.
+
+    Catches: a rule by system name, on the states of the cost or of E (the box has E != 0),
+    "auto" counts taken without the hull, an explicit True/False overridden.
+    """
+    taken = {
+        name: auto_formulation(systems.get(name)[0], "auto", "auto")
+        for name in ("sliding_box", "cartpole_softwalls", "dual_manipulators")
+    }
+    assert taken == {
+        "sliding_box": ("hull", True),
+        "cartpole_softwalls": ("big_m", False),
+        "dual_manipulators": ("big_m", False),
+    }
+    D = np.zeros((3, 4))
+    assert auto_formulation(_Structure(D), "auto", "auto") == ("hull", True)
+    D[2, 1] = 1e-3
+    assert auto_formulation(_Structure(D), "auto", "auto") == ("big_m", False)
+    assert auto_formulation(_Structure(D), "auto", True) == ("big_m", True)
+    assert auto_formulation(_Structure(np.zeros((3, 4))), "auto", False) == ("hull", False)
+    box = systems.get("sliding_box")[0]
+    assert auto_formulation(box, "big_m", "auto") == ("big_m", False)
+    assert auto_formulation(box, "hull", False) == ("hull", False)
 
 
 def test_paper_box_root_bound():
@@ -187,9 +238,21 @@ def test_cartpole_same_optimum_with_state_copies():
     hull = plan_miqpcc(system, task, time_limit=60, formulation="hull", mode_counts=True)
     assert plain.status == hull.status == "optimal"
     assert hull.objective == pytest.approx(plain.objective, rel=1e-6)
+    # "auto" takes the paper's big-M rows here (D != 0) and no counts: the very same solve
+    # (same modes, same SCIP node count; counts would turn SCIP's presolve off)
+    auto = plan_miqpcc(system, task, time_limit=60, formulation="auto", mode_counts="auto")
+    assert auto.settings["formulation_taken"] == "big_m"
+    assert auto.settings["mode_counts_taken"] is False
+    assert auto.status == "optimal" and auto.objective == pytest.approx(plain.objective, 1e-9)
+    assert np.array_equal(auto.z, plain.z)
+    assert auto.settings["nodes"] == plain.settings["nodes"]
 
 
 def test_formulation_is_checked():
     system, task = systems.get("sliding_box", delta=0.5, horizon=3)
     with pytest.raises(ValueError, match="formulation: expected one of"):
         plan_miqpcc(system, task, formulation="convex")
+    with pytest.raises(ValueError, match="mode_counts: expected one of"):
+        plan_miqpcc(system, task, mode_counts="yes")
+    with pytest.raises(TypeError, match="mode_counts: expected one of"):
+        plan_miqpcc(system, task, mode_counts=1)

@@ -154,3 +154,72 @@ def test_cplex_bound_keeps_the_objectives_constant():
     info = solve(problem, solver="CPLEX", mip_gap=1e-6)
     assert problem.value == pytest.approx(5.04, abs=1e-6)
     assert info.gap <= 1e-5, info
+
+
+def test_no_dual_bound_reads_as_none_not_1e20():
+    """SCIP's -1e20 (no bound yet: a solve interrupted, or stopped at a solution limit,
+    before its root relaxation) is no bound: the gap is inf, not |p + 1e20| / |p| ~ 1e20.
+
+    Catches: SCIP's sentinel taken as a number (gap 3.3e20 here).
+    """
+    from sdlcs_jax.planners.miqp._solvers import scip_status
+
+    status, gap, _, primal, dual = scip_status(_FakeModel("userinterrupt", 0.3, -1e20), 1e-4)
+    assert status == "interrupted" and gap == float("inf") and dual == -float("inf")
+    assert primal == 0.3
+
+
+def test_a_stage_stopped_before_its_bound_gives_no_gap(tmp_path):
+    """A real SCIP stage that ends at its first solution (`limits/solutions` 1: the start,
+    accepted before the root relaxation, the same state as an interrupt there): the plan's
+    gap is inf and its dual bound None, the stage's gap None, and the plan file holds them
+    (gap null); the first stage, which has a bound, keeps its finite gap.
+
+    Catches: the plan gap near 1e20 of an unbounded stage (1.6e20 before the repair), a
+    -1e20 recorded as the dual bound.
+    """
+    from sdlcs_jax import load_plan, save_plan
+    from sdlcs_jax.planners import plan_miqpcc
+
+    system, task = systems.get("sliding_box", delta=0.5, horizon=3)
+    plan = plan_miqpcc(system, task, scip_params={"limits/solutions": 1})
+    first, second = plan.settings["stages"]
+    assert second["warm"] and second["status"] == "sollimit" and second["gap"] is None
+    assert first["gap"] is not None and 0 <= first["gap"] <= 1 + 1e-6  # bound ~ 0
+    assert plan.gap == float("inf") and plan.settings["dual_bound"] is None
+    save_plan(plan, tmp_path / "p.json")
+    assert load_plan(tmp_path / "p.json").gap == float("inf")
+
+
+def test_optimal_only_where_the_returned_points_gap_proves_mip_gap(monkeypatch):
+    """The polish can return a point that costs a little more than SCIP's own (leaking)
+    incumbent, so the returned point's gap against SCIP's bound can exceed `mip_gap` while
+    SCIP says "optimal" (1.02-1.05e-4 on two box proofs): the status is then
+    "gap_unverified". Here the polished cost is raised by 1e-3 (relative): gap about 1e-3
+    and "gap_unverified"; the same solve unpatched is "optimal" with gap <= mip_gap.
+
+    Catches: SCIP's "optimal" passed on for a point its bound does not prove.
+    """
+    import dataclasses
+
+    from sdlcs_jax.planners import plan_miqpcc
+    from sdlcs_jax.planners.miqp import _strategy
+    from sdlcs_jax.planners.miqp._solvers import UNVERIFIED, relative_gap
+
+    system, task = systems.get("sliding_box", delta=0.5, horizon=3)
+    honest = plan_miqpcc(system, task, warm_start=False)
+    assert honest.status == "optimal" and honest.gap <= 1e-4
+    real = _strategy.polish
+
+    def costlier(*args, **kwargs):
+        point = real(*args, **kwargs)
+        if point is None:
+            return None
+        return dataclasses.replace(point, objective=point.objective * 1.001)
+
+    monkeypatch.setattr(_strategy, "polish", costlier)
+    plan = plan_miqpcc(system, task, warm_start=False)
+    bound = plan.settings["dual_bound"]
+    assert plan.status == UNVERIFIED and plan.settings["stages"][-1]["status"] == "optimal"
+    assert plan.gap == pytest.approx(relative_gap(plan.objective, bound), rel=1e-12)
+    assert 9e-4 < plan.gap < 1.1e-3

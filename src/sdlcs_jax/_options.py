@@ -58,11 +58,18 @@ RaceRun = Literal[
 ]
 RACE_RUNS: tuple[RaceRun, ...] = get_args(RaceRun)
 
-#: The MIQP's formulation of the contact modes: "big_m" (the paper's big-M rows, the default)
-#: or "hull" (the big-M rows plus each step's convex hull of its modes with the perspective of
-#: the cost, a tighter relaxation with the same optimum; `planners/miqp/_hull.py`).
-Formulation = Literal["big_m", "hull"]
+#: The MIQP's formulation of the contact modes: "big_m" (the paper's big-M rows, the default),
+#: "hull" (the big-M rows plus each step's convex hull of its modes with the perspective of
+#: the cost, a tighter relaxation with the same optimum; `planners/miqp/_hull.py`) or "auto"
+#: ("hull" where the contact rows do not depend on the states, D = 0; else "big_m":
+#: `planners/miqp/_hull.py`, `auto_formulation`).
+Formulation = Literal["big_m", "hull", "auto"]
 FORMULATIONS: tuple[Formulation, ...] = get_args(Formulation)
+
+#: The MIQP's mode counts (one integer per contact channel): off (False, the default), on
+#: (True) or "auto" (on where the formulation taken is the hull, whose relaxation bounds them).
+ModeCounts = Literal[False, True, "auto"]
+MODE_COUNTS: tuple[ModeCounts, ...] = get_args(ModeCounts)
 
 #: How `certify` re-plans under calibrated back-offs: "miqp" (a time-limited MIQP started
 #: from the cheapest feasible candidate mode sequence) or "modes" (that sequence's convex QP).

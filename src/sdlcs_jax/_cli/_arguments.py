@@ -76,6 +76,13 @@ with --verbose, which every command takes).
 """
 
 
+def _mode_counts_arg(text: str) -> str:
+    """`--mode-counts auto` (the bare flag is True)."""
+    if text != "auto":
+        raise argparse.ArgumentTypeError(f"expected 'auto' or nothing, got {text!r}")
+    return text
+
+
 def parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = Parser(
@@ -183,14 +190,20 @@ def parser() -> argparse.ArgumentParser:
         help="the MIQP's contact modes: big_m (the paper's rows, default) or hull (plus each "
         "step's convex hull of its modes and the cost's perspective: a tighter relaxation, "
         "the same optimum; proves the sliding box with --first-point erm --mode-counts, "
-        "slows the dual manipulators; miqpcc, nominal; docs/planner.md)",
+        "slows the dual manipulators) or auto (hull where the contact rows do not depend on "
+        "the states, the sliding box; big_m elsewhere); miqpcc, nominal; docs/planner.md",
     )
     pl.add_argument(
         "--mode-counts",
-        action="store_true",
+        nargs="?",
+        const=True,
+        default=False,
+        type=_mode_counts_arg,
+        metavar="auto",
         help="add one integer per contact channel, its count of active steps (with "
         "--formulation hull bounded from the first incumbent's cost before the solve); "
-        "SCIP's presolve off (miqpcc, nominal; docs/planner.md)",
+        "SCIP's presolve off; '--mode-counts auto': only where the hull is taken "
+        "(miqpcc, nominal; docs/planner.md)",
     )
     pl.add_argument(
         "--race",

@@ -86,7 +86,7 @@ def _formulation(args) -> dict:
     if args.formulation != "big_m":
         options["formulation"] = args.formulation
     if args.mode_counts:
-        options["mode_counts"] = True
+        options["mode_counts"] = args.mode_counts  # True, or "auto" (with the hull only)
     return options
 
 

@@ -23,6 +23,7 @@ from .._options import (
     FEEDBACK_MODES,
     FIRST_POINTS,
     FORMULATIONS,
+    MODE_COUNTS,
     RACE_RUNS,
     SIGMA_X_MODES,
     Contact,
@@ -31,6 +32,7 @@ from .._options import (
     FirstPoint,
     Formulation,
     Method,
+    ModeCounts,
     RaceRun,
     SigmaX,
     check_choice,
@@ -76,10 +78,13 @@ class MIQPSettings(eqx.Module):
             step, the convex hull of the step's contact modes and the perspective of its
             cost (`planners/miqp/_hull.py`). Same optimum; a tighter relaxation (the sliding
             box's root bound goes from 0 to within 0.2 % of the optimum, docs/planner.md).
+            "auto": "hull" where the contact rows do not depend on the states ($D = 0$, the
+            sliding box), else "big_m" (`miqp._hull.auto_formulation`).
         mode_counts: add an integer $n_i = \sum_k z_{k,i}$ per channel for the solver to
             branch on (exact). With SCIP it also turns SCIP's presolve off
             (`presolving/maxrounds` 0, unless `options` set it): the presolve
-            multi-aggregates the count away. docs/planner.md measures it.
+            multi-aggregates the count away. docs/planner.md measures it. "auto": the
+            counts where the formulation taken is the hull (whose relaxation bounds them).
         contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
             "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
             noise-free replay follows the plan; the contact mode's chance constraint is
@@ -121,7 +126,7 @@ class MIQPSettings(eqx.Module):
     first_point_time: float = 1.0
     conflict_cuts: bool = False
     formulation: Formulation = "big_m"
-    mode_counts: bool = False
+    mode_counts: ModeCounts = False
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False
@@ -148,6 +153,9 @@ class MIQPSettings(eqx.Module):
         check_choice("contact", self.contact, CONTACT_FORMS)
         check_choice("first_point", self.first_point, FIRST_POINTS)
         check_choice("formulation", self.formulation, FORMULATIONS)
+        if not isinstance(self.mode_counts, (bool, np.bool_, str)):  # 0 / 1 would pass the check
+            raise TypeError(f"mode_counts: expected one of {MODE_COUNTS}, got {self.mode_counts!r}")
+        check_choice("mode_counts", self.mode_counts, MODE_COUNTS)
         if not self.first_point_time >= 0:
             raise ValueError(
                 f"first_point_time: expected a non-negative number of seconds, got "

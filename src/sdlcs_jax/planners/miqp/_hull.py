@@ -48,7 +48,42 @@ from ..._task import Task
 from ._coefficients import Coefficients
 from ._tighten import Relaxation
 
-__all__ = ["StepModes", "count_bounds", "hull_rows", "relaxation", "relaxation_bound", "step_modes"]
+__all__ = [
+    "StepModes",
+    "auto_formulation",
+    "count_bounds",
+    "hull_rows",
+    "relaxation",
+    "relaxation_bound",
+    "step_modes",
+]
+
+
+def auto_formulation(system: SDLCS, formulation: str, mode_counts: bool | str) -> tuple[str, bool]:
+    r"""The formulation and mode counts taken for `MIQPSettings.formulation` /
+    `.mode_counts`: `("big_m" | "hull", counts)`.
+
+    "auto" takes the hull exactly where the contact rows do not depend on the states
+    ($D = 0$: $\bar y_{k+1} = Eu_k + F\lambda_{k+1} + h$, the sliding box), else the big-M
+    rows (the cartpole, the dual manipulators). The rule reads the system's structure, not a
+    measurement of the instance. With $D = 0$ each step's disjunction lives in
+    $(u_k, \lambda_{k+1})$ alone, and its hull is what the big-M relaxation lacks (friction
+    as a free actuator; the box's root bound goes from 0 to within 0.1 % of the optimum).
+    With $D \ne 0$ the step's rows also hold $\bar x_k$, which the relaxed earlier steps
+    have already mixed, and every mode's copy carries those states: measured, the hull lifts
+    the dual manipulators' bound nowhere (it stays 0) and slows both such benchmarks
+    (docs/planner.md).
+
+    `mode_counts="auto"` adds the counts where the hull is taken: their bounds come from the
+    hull's relaxation (`count_bounds`); with the big-M rows alone they give the relaxation
+    nothing to bite on and only cost SCIP its presolve (measured on the box). True / False
+    are taken as given, whatever the formulation.
+    """
+    if formulation == "auto":
+        D = np.asarray(system.nominal.as_dict()["D"], dtype=np.float64)
+        formulation = "big_m" if np.any(D != 0) else "hull"
+    counts = formulation == "hull" if mode_counts == "auto" else bool(mode_counts)
+    return formulation, counts
 
 
 @dataclasses.dataclass(frozen=True)

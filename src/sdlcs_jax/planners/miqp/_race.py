@@ -227,7 +227,7 @@ def _wait(children: list[_Child], settings, t0: float) -> str | None:
                     continue
                 if "result" in message:
                     child.result = message["result"]
-                    if winner is None and child.result["status"] == "optimal":
+                    if winner is None and child.result["status"] in ("optimal", UNVERIFIED):
                         winner = child.run
                 elif "error" in message:
                     e = message["error"]

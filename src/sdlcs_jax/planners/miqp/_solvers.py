@@ -131,10 +131,18 @@ def relative_gap(primal: float, dual: float) -> float:
     return float(diff / abs(primal)) if primal != 0 else float("inf")
 
 
-#: the status of a concurrent SCIP solve that reported the gap limit (or optimality) while
-#: the dual bound it gives back does not prove `mip_gap`: after `solveConcurrent` SCIP's
-#: `getDualbound` is the main copy's stale bound, not the winning solver's
+#: the status where the solver reported the gap limit (or optimality) but the gap of the
+#: point returned against the bound read back does not prove `mip_gap`: after
+#: `solveConcurrent` SCIP's `getDualbound` is the main copy's stale bound, not the winning
+#: solver's; after the polish the returned point can cost a little more than the solver's
+#: own incumbent (whose big-M rows leak within the integrality tolerance)
 UNVERIFIED = "gap_unverified"
+
+
+def _scip_finite(value: float) -> float:
+    """SCIP's +-1e20 (no solution, no bound yet) as +-inf."""
+    value = float(value)
+    return value if abs(value) < 1e19 else float(np.copysign(np.inf, value))
 
 
 def scip_status(
@@ -144,13 +152,16 @@ def scip_status(
 
     After a concurrent solve (`concurrent`) "optimal" is kept only where the bound read back
     proves the gap (`relative_gap` <= `mip_gap`); otherwise the status is `UNVERIFIED`.
+    SCIP's +-1e20 (no bound yet, e.g. a solve interrupted or stopped before its root
+    relaxation) is returned as +-inf, and the gap is then inf, not |p + 1e20| / |p|.
     """
     scip_status = model.getStatus()
     status = _SCIP_STATUS.get(scip_status, scip_status)
     nodes = int(model.getNNodes())
+    dual = _scip_finite(model.getDualbound())
     if model.getNSols() == 0:
-        return status, float("inf"), nodes, float("inf"), float(model.getDualbound())
-    primal, dual = float(model.getPrimalbound()), float(model.getDualbound())
+        return status, float("inf"), nodes, float("inf"), dual
+    primal = _scip_finite(model.getPrimalbound())
     gap = relative_gap(primal, dual)
     if concurrent and status == "optimal" and not gap <= mip_gap:
         status = UNVERIFIED
@@ -230,7 +241,7 @@ def solve(
             solve_time=float(run.model.getSolvingTime()),
             solver=name,
             nodes=nodes,
-            dual_bound=dual,
+            dual_bound=dual if np.isfinite(dual) else None,  # None: SCIP had no bound
             has_point=run.has_point,
             incumbents=run.incumbents,
             bounds=run.bounds,

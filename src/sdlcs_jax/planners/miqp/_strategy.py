@@ -37,11 +37,11 @@ from ._build import build
 from ._coefficients import Coefficients, coefficients, with_cost_cutoff
 from ._conflicts import conflicts
 from ._first_point import first_point
-from ._hull import StepModes, count_bounds, step_modes
+from ._hull import StepModes, auto_formulation, count_bounds, step_modes
 from ._point import SolvedPoint, check_point, polish, read_point, retrieve
 from ._precheck import Diagnosis, precheck
 from ._scip import Progress
-from ._solvers import SolveInfo, check_solver, relative_gap, solve
+from ._solvers import UNVERIFIED, SolveInfo, check_solver, relative_gap, solve
 from ._tighten import tighten
 
 __all__ = [
@@ -97,6 +97,8 @@ class _Problem:
     #: `formulation="hull"`: each step's possible modes, found once per solve (a mode ruled
     #: out stays ruled out under the later, tighter constants of the same solve)
     hull: StepModes | None = None
+    #: the mode counts taken (`mode_counts`, "auto" resolved: `_hull.auto_formulation`)
+    mode_counts: bool = False
 
 
 def _infeasible(diagnosis: Diagnosis, why: str) -> InfeasibleError:
@@ -134,11 +136,11 @@ def _run(
     """Build and solve once (from `start` where given); the point, if the solver has one."""
     s = p.settings
     bounds = None
-    if s.mode_counts and p.hull is not None and coef.cost_cutoff is not None:
+    if p.mode_counts and p.hull is not None and coef.cost_cutoff is not None:
         lo, hi, _ = count_bounds(p.system, p.task, coef, p.hull, coef.cost_cutoff)
         bounds = (lo, hi)
     problem, handles = build(
-        p.system, p.task, coef, hull=p.hull, mode_counts=s.mode_counts, count_bounds=bounds
+        p.system, p.task, coef, hull=p.hull, mode_counts=p.mode_counts, count_bounds=bounds
     )
     cuts = None
     if p.settings.conflict_cuts and p.solver == "SCIP":
@@ -155,7 +157,7 @@ def _run(
         mip_gap=s.mip_gap,
         verbose=s.verbose,
         warm=start is not None,
-        options=_options(s, p.solver),
+        options=_options(s, p.solver, p.mode_counts),
         progress=s.progress,
         cuts=cuts,
         threads=s.threads if p.solver == "SCIP" else 1,
@@ -168,10 +170,10 @@ def _run(
     return info, (read_point(problem, handles, info) if has_point else None), stats
 
 
-def _options(s: MIQPSettings, solver: str) -> dict[str, Any]:
-    """The solver options; with `mode_counts` SCIP's presolve off unless the caller set it
+def _options(s: MIQPSettings, solver: str, mode_counts: bool) -> dict[str, Any]:
+    """The solver options; with the mode counts SCIP's presolve off unless the caller set it
     (SCIP's presolve multi-aggregates the counts away and never branches on them)."""
-    if not (s.mode_counts and solver == "SCIP"):
+    if not (mode_counts and solver == "SCIP"):
         return s.options
     key = "presolving/maxrounds"
     params = dict(s.options.get("scip_params", {}))
@@ -257,11 +259,12 @@ def solve_miqp(
     if diagnosis.infeasible:
         raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")
     coef = coef.replace(forced=diagnosis.forced)
-    p = _Problem(system, task, settings, name, diagnosis)
+    formulation, counts = auto_formulation(system, settings.formulation, settings.mode_counts)
+    p = _Problem(system, task, settings, name, diagnosis, mode_counts=counts)
 
     # 2. bound tightening (LPs over the relaxation; still no MIP solver)
     coef, stats = _tightened(p, coef, SolveStats())
-    if settings.formulation == "hull":
+    if formulation == "hull":
         hull = step_modes(system, task, coef)
         stats = stats.with_lps(hull.lp_count)
         p = dataclasses.replace(p, hull=hull)
@@ -319,11 +322,15 @@ def solve_miqp(
     if info is None:  # a point means a solve ran (a given plan only warm-starts one)
         raise AssertionError("solve_miqp: a point without a solve")
 
-    # 4. the gap of the point returned (its polished cost against the final dual bound)
-    gap = info.gap
+    # 4. the gap of the point returned (its polished cost against the final dual bound); a
+    # solver's "optimal" stands only where that gap proves `mip_gap` (the polish can cost a
+    # little more than the solver's leaking incumbent): else "gap_unverified"
+    gap, status = info.gap, info.status
     if info.dual_bound is not None and abs(info.dual_bound) < 1e19:
         gap = relative_gap(point.objective, max(min(info.dual_bound, point.objective), 0.0))
-    info = dataclasses.replace(info, solve_time=stats.solver_time, gap=gap)
+        if status == "optimal" and not gap <= settings.mip_gap:
+            status = UNVERIFIED
+    info = dataclasses.replace(info, solve_time=stats.solver_time, gap=gap, status=status)
     record = _settings_record(
         task,
         settings,
@@ -341,8 +348,12 @@ def solve_miqp(
         record["threads"] = int(settings.threads)
     if settings.formulation != "big_m":  # only where the option is taken
         record["formulation"] = settings.formulation
+    if settings.formulation == "auto":
+        record["formulation_taken"] = formulation
     if settings.mode_counts:
-        record["mode_counts"] = True
+        record["mode_counts"] = "auto" if settings.mode_counts == "auto" else True
+    if settings.mode_counts == "auto":
+        record["mode_counts_taken"] = counts
     if first_record is not None:  # only where the option is taken: default records unchanged
         record["first_point"] = settings.first_point
         record["first_point_time"] = float(settings.first_point_time)

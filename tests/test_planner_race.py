@@ -123,6 +123,76 @@ def test_race_settings_are_checked():
         MIQPSettings(race=RUNS, threads=2)
 
 
+def test_race_is_refused_without_posix_signals(monkeypatch):
+    """Where the platform lacks SIGKILL or pthread_sigmask (Windows) a race is refused when
+    the settings are made, with a message naming what is missing; without race nothing
+    changes. Catches: a race that starts and fails later (an AttributeError mid-race, or
+    children that cannot be stopped)."""
+    monkeypatch.delattr(signal, "pthread_sigmask", raising=False)
+    with pytest.raises(ValueError, match=r"race: needs POSIX signals \(signal.pthread_sigmask"):
+        MIQPSettings(race=RUNS)
+    monkeypatch.delattr(signal, "SIGKILL", raising=False)
+    with pytest.raises(ValueError, match="signal.SIGKILL and signal.pthread_sigmask"):
+        MIQPSettings(race=RUNS)
+    assert MIQPSettings().race is None
+
+
+class _Alive:
+    """A stand-in for a worker's process: alive, never started."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+
+    def poll(self):
+        return None
+
+
+def test_the_pool_never_hands_out_a_worker_twice():
+    """Idle workers are reserved (busy) by `workers` itself, under the pool's lock: two
+    calls in a row, and four threads at once, get disjoint workers, each busy with its run.
+    Stand-in workers (no process), so that nothing is started.
+
+    Catches: an idle worker handed to two races (the old pool marked a worker busy only
+    when its job was sent: two races from two threads could write to one worker).
+    """
+    import threading
+
+    from sdlcs_jax.planners.miqp import _race_pool
+
+    def fake(pid: int):
+        w = _race_pool.Worker.__new__(_race_pool.Worker)
+        w.proc, w.busy, w.verbose, w.buffer, w.log = _Alive(pid), None, False, b"", None
+        return w
+
+    fakes = {-(n + 1): fake(-(n + 1)) for n in range(8)}
+    saved = dict(_race_pool._WORKERS)
+    _race_pool._WORKERS.clear()
+    _race_pool._WORKERS.update(fakes)
+    try:
+        a, b = _race_pool.workers(RUNS, False), _race_pool.workers(RUNS, False)
+        assert not {id(w) for w in a} & {id(w) for w in b}
+        assert [w.busy for w in a] == list(RUNS) == [w.busy for w in b]
+        for w in a + b:
+            w.busy = None
+        got: list = []
+        barrier = threading.Barrier(4)
+
+        def race() -> None:
+            barrier.wait()
+            got.append(_race_pool.workers(RUNS, False))
+
+        threads = [threading.Thread(target=race) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        handed = [id(w) for pair in got for w in pair]
+        assert len(handed) == 8 == len(set(handed))
+    finally:
+        _race_pool._WORKERS.clear()
+        _race_pool._WORKERS.update(saved)
+
+
 def test_every_setting_reaches_the_child():
     """A run's child gets every `MIQPSettings` field the caller set, except those the race
     owns (`race`, `progress`, `threads`). Catches a new field (e.g. `formulation`,
@@ -203,9 +273,12 @@ def test_race_proves_the_stored_optimum_and_stops_the_other_run():
     from the wrong run, a loser left running after the proof.
     """
     system, task = systems.get("cartpole_softwalls", 0.5)
-    plan = plan_miqpcc(system, task, time_limit=30, race=RUNS)
+    calls: list = []
+    plan = plan_miqpcc(system, task, time_limit=30, race=RUNS, progress=calls.append)
     optimum = load_plan(STORED).objective
     assert plan.status == "optimal" and abs(plan.objective - optimum) <= 1e-6 * optimum
+    # every progress call, the first included, carries an incumbent (no (inf, -inf) report)
+    assert calls and all(math.isfinite(p.incumbent) for p in calls)
     bound = plan.settings["dual_bound"]
     assert plan.gap == relative_gap(plan.objective, max(min(bound, plan.objective), 0.0))
     assert plan.gap <= 1e-4

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import signal
+import sys
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -113,6 +115,10 @@ class MIQPSettings(eqx.Module):
             bound the best of their bounds, "optimal" only where that gap is at most
             `mip_gap`; `settings["race"]` records each run. SCIP only, `threads=1` per run;
             each child pays a fresh process's start (imports, JAX compiles: a few seconds).
+            POSIX only (the children are stopped and killed by signals; refused on Windows).
+            Races may run from several threads at once (each reserves its own workers).
+            `progress` is called once some run has an incumbent, with the best incumbent
+            and bound of all runs.
     """
 
     solver: str = "SCIP"
@@ -190,6 +196,13 @@ class MIQPSettings(eqx.Module):
             )
         if isinstance(self.warm_start, Plan):
             raise ValueError("race: a Plan as warm_start is not supported; give warm_start=True")
+        missing = [name for name in ("SIGKILL", "pthread_sigmask") if not hasattr(signal, name)]
+        if missing:  # Windows: the race stops and kills its processes by POSIX signals
+            raise ValueError(
+                f"race: needs POSIX signals (signal.{' and signal.'.join(missing)} are "
+                f"missing on this platform, {sys.platform}); plan without race, e.g. "
+                "first_point='erm'"
+            )
 
 
 #: The keyword names of `MIQPSettings` (the rest of a `plan_miqpcc` call goes to `options`).

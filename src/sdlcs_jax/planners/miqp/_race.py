@@ -173,10 +173,13 @@ def race_miqp(
     t0 = time.perf_counter()
     children: list[_Child] = []
     try:
-        for run, worker in zip(runs, workers(len(runs), settings.verbose), strict=True):
-            ident = next(JOBS)
-            children.append(_Child(run, worker, ident, time.perf_counter()))
-            worker.start(ident, run, jobs[run])
+        reserved = workers(runs, settings.verbose)  # every one released below, started or not
+        children += [
+            _Child(run, worker, next(JOBS), time.perf_counter())
+            for run, worker in zip(runs, reserved, strict=True)
+        ]
+        for child in children:
+            child.worker.start(child.job, child.run, jobs[child.run])
         winner = _wait(children, settings, t0)
     finally:
         _release(children)
@@ -238,7 +241,10 @@ def _wait(children: list[_Child], settings, t0: float) -> str | None:
                 break
         incumbent = min((_incumbent(c) for c in children), default=math.inf)
         bound = max((_bound(c) for c in children), default=-math.inf)
-        if settings.progress is not None and (incumbent, bound) != last_report:
+        # a report once some run has an incumbent (the first call carries one), then at
+        # each change of the best incumbent or bound
+        known = math.isfinite(incumbent)
+        if settings.progress is not None and known and (incumbent, bound) != last_report:
             last_report = (incumbent, bound)
             lower = max(bound, 0.0)
             settings.progress(

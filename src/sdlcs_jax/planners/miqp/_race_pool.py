@@ -2,6 +2,10 @@
 time, and is kept between races, idle and blocked on its stdin, so that a process's imports
 and JAX compilations are paid once. A worker ends with `shutdown_race_workers`, at this
 process's exit, or with this process (Linux: `PR_SET_PDEATHSIG`, set by the child).
+
+The pool is shared by the threads of this process: one lock guards it, and `workers`
+reserves the workers it hands out (marks them busy) under that lock, so that two races
+started at once from two threads never share a worker.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +27,8 @@ __all__ = ["JOBS", "Worker", "race_processes", "shutdown_race_workers", "workers
 
 #: every worker process of this process's races: busy ones and idle ones waiting for a job
 _WORKERS: dict[int, Worker] = {}
+#: guards `_WORKERS` and the reservation of idle workers (races from several threads)
+_LOCK = threading.RLock()
 
 
 class Worker:
@@ -43,9 +50,10 @@ class Worker:
             stderr=self.log,
             env=env,
         )
-        self.busy: str | None = None  # the run it is solving
+        self.busy: str | None = None  # the run it is solving (or is reserved for)
         self.buffer = b""
-        _WORKERS[self.proc.pid] = self
+        with _LOCK:
+            _WORKERS[self.proc.pid] = self
 
     @property
     def alive(self) -> bool:
@@ -98,38 +106,61 @@ class Worker:
             with contextlib.suppress(Exception):
                 if stream is not None:
                     stream.close()
-        _WORKERS.pop(self.proc.pid, None)
+        with _LOCK:
+            _WORKERS.pop(self.proc.pid, None)
 
 
 def race_processes() -> dict[int, str | None]:
     """The race worker processes alive now, pid -> the run each is solving (None: idle,
     waiting for the next race; `shutdown_race_workers` ends those)."""
-    return {pid: w.busy for pid, w in _WORKERS.items() if w.alive}
+    with _LOCK:
+        pool = list(_WORKERS.items())
+    return {pid: w.busy for pid, w in pool if w.alive}
 
 
 def shutdown_race_workers() -> None:
     """End every idle race worker (they end with this process in any case)."""
-    for worker in list(_WORKERS.values()):
-        if worker.busy is None:
-            worker.end()
+    with _LOCK:
+        idle = [w for w in _WORKERS.values() if w.busy is None]
+        for worker in idle:
+            worker.busy = "ending"  # no other thread reserves it meanwhile
+    for worker in idle:
+        worker.end()
 
 
 def _end_all() -> None:
-    for worker in list(_WORKERS.values()):
+    with _LOCK:
+        pool = list(_WORKERS.values())
+    for worker in pool:
         worker.end()
 
 
 atexit.register(_end_all)
 
 
-def workers(count: int, verbose: bool) -> list[Worker]:
-    """`count` idle workers: the pool's first, new ones for the rest."""
-    idle = [w for w in _WORKERS.values() if w.busy is None and w.verbose == verbose]
-    for w in idle:
-        if not w.alive:
+def workers(runs: tuple[str, ...], verbose: bool) -> list[Worker]:
+    """One worker per run, reserved for it (busy): the pool's idle ones first, new ones for
+    the rest. Safe from several threads at once: no worker is handed out twice."""
+    with _LOCK:
+        idle = [w for w in _WORKERS.values() if w.busy is None and w.verbose == verbose]
+        dead = [w for w in idle if not w.alive]
+        taken = [w for w in idle if w.alive][: len(runs)]
+        for w, run in zip(taken, runs, strict=False):
+            w.busy = run
+    for w in dead:
+        w.end()
+    fresh: list[Worker] = []
+    try:
+        for run in runs[len(taken) :]:
+            fresh.append(Worker(verbose))
+            fresh[-1].busy = run
+    except BaseException:  # a process that would not start: nothing stays reserved
+        for w in taken:
+            w.busy = None
+        for w in fresh:
             w.end()
-    idle = [w for w in idle if w.alive][:count]
-    return idle + [Worker(verbose) for _ in range(count - len(idle))]
+        raise
+    return taken + fresh
 
 
 #: the number of the next job (a worker's late line of an earlier job is told apart by it)

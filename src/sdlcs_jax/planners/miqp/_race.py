@@ -161,7 +161,9 @@ def race_miqp(
             None if input_backoff is None else np.asarray(input_backoff, np.float64).tolist()
         ),
     }
-    jobs = {run: {**base, "settings": _run_settings(settings, run)} for run in runs}
+    jobs: dict[str, dict[str, Any]] = {
+        run: {**base, "settings": _run_settings(settings, run)} for run in runs
+    }
     for run, job in jobs.items():
         try:
             json.dumps(job, allow_nan=True)

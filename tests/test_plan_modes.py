@@ -13,7 +13,7 @@ from sdlcs_jax.planners import (
     propagate_covariance,
     propagate_covariance_along_modes,
 )
-from sdlcs_jax.planners.miqp import _strategy
+from sdlcs_jax.planners.miqp import _replan
 
 DT, K, N = 0.1, 20.0, 12
 
@@ -108,7 +108,7 @@ def test_modes_plan_keeps_its_promise_where_the_papers_does_not():
 
 def test_modes_that_never_settle_raise(monkeypatch):
     system, task = systems.get("cartpole_softwalls", 0.1)
-    real = _strategy.solve_miqp
+    real = _replan.solve_miqp
     flip = {"n": 0}
 
     def alternating(*args, **kw):
@@ -120,7 +120,7 @@ def test_modes_that_never_settle_raise(monkeypatch):
             plan = plan.replace(z=z)
         return plan
 
-    monkeypatch.setattr(_strategy, "solve_miqp", alternating)
+    monkeypatch.setattr(_replan, "solve_miqp", alternating)
     with pytest.raises(PlanningError, match=r"did not settle in 2 re-plans"):
         plan_miqpcc(system, task, sigma_x="modes", sigma_x_iterations=2)
 

@@ -11,6 +11,9 @@ Adds the key "timeline" to benchmarks/results/plan_time.json (the other keys, th
     python benchmarks/plan_timeline.py --systems sliding_box --time-limit 10
         --strategies erm hull --out benchmarks/results/plan_box_proof.json --key box_10s
         # the box proofs of docs/planner.md (one command; --deltas D ... for some Deltas)
+    python benchmarks/plan_timeline.py --time-limit 10 --strategies auto erm
+        --out benchmarks/results/plan_auto.json --key auto_10s
+        # one setting (formulation="auto", mode_counts="auto") on all 12 paper problems
 
 `--quick`: the first paper Delta of each system with a 10 s limit (for development). Times
 are wall seconds from the call of `plan_miqpcc` (pre-check, tightening LPs, the NLP and QPs

@@ -129,7 +129,9 @@ def test_race_is_refused_without_posix_signals(monkeypatch):
     changes. Catches: a race that starts and fails later (an AttributeError mid-race, or
     children that cannot be stopped)."""
     monkeypatch.delattr(signal, "pthread_sigmask", raising=False)
-    with pytest.raises(ValueError, match=r"race: needs POSIX signals \(signal.pthread_sigmask"):
+    with pytest.raises(
+        ValueError, match=r"race: needs POSIX signals \(missing .*: signal.pthread_sigmask\)"
+    ):
         MIQPSettings(race=RUNS)
     monkeypatch.delattr(signal, "SIGKILL", raising=False)
     with pytest.raises(ValueError, match="signal.SIGKILL and signal.pthread_sigmask"):

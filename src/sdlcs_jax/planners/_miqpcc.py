@@ -199,8 +199,8 @@ class MIQPSettings(eqx.Module):
         missing = [name for name in ("SIGKILL", "pthread_sigmask") if not hasattr(signal, name)]
         if missing:  # Windows: the race stops and kills its processes by POSIX signals
             raise ValueError(
-                f"race: needs POSIX signals (signal.{' and signal.'.join(missing)} are "
-                f"missing on this platform, {sys.platform}); plan without race, e.g. "
+                f"race: needs POSIX signals (missing on this platform, {sys.platform}: "
+                f"signal.{' and signal.'.join(missing)}); plan without race, e.g. "
                 "first_point='erm'"
             )
 

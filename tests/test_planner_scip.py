@@ -223,3 +223,37 @@ def test_optimal_only_where_the_returned_points_gap_proves_mip_gap(monkeypatch):
     assert plan.status == UNVERIFIED and plan.settings["stages"][-1]["status"] == "optimal"
     assert plan.gap == pytest.approx(relative_gap(plan.objective, bound), rel=1e-12)
     assert 9e-4 < plan.gap < 1.1e-3
+
+
+def test_an_interrupted_first_solve_ends_the_solve():
+    """SIGINT during the first (warm-start) solve: SCIP takes it itself ("interrupted") and
+    Python never sees it, so the planner must stop there: one stage, the plan's status
+    "interrupted", its point the first solve's (polished, checked). The SIGINT is sent from
+    the progress callback at SCIP's first incumbent, inside a 20 s first solve; a Python
+    handler stands by so that a stray SIGINT cannot end the test session.
+
+    Catches: the second solve started after the interrupt (found: Ctrl-C in the first
+    0.25 s was swallowed and the 60 s second solve ran on).
+    """
+    import os
+    import signal
+
+    from sdlcs_jax.planners import plan_miqpcc
+
+    system, task = systems.get("sliding_box", delta=0.5)
+    sent, stray = [], []
+
+    def progress(p) -> None:
+        if not sent and np.isfinite(p.incumbent):
+            sent.append(p.elapsed)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    old = signal.signal(signal.SIGINT, lambda *_: stray.append(1))
+    try:
+        plan = plan_miqpcc(system, task, time_limit=40, warm_start_time=20, progress=progress)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert sent and not stray
+    (stage,) = plan.settings["stages"]
+    assert stage["status"] == "interrupted" and plan.status == "interrupted"
+    assert stage["time"] < 20

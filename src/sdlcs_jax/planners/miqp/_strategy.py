@@ -264,14 +264,19 @@ def solve_miqp(
             incumbent = None if info.status == "optimal" else point
     limit = settings.time_limit
     out_of_time = limit is not None and stats.solver_time >= limit
-    if incumbent is not None and not out_of_time:
+    # SCIP takes SIGINT (Ctrl-C, the race's stop) itself and ends with "interrupted"; Python
+    # never sees it, so an interrupted first solve must end the solve here, not start another
+    done = out_of_time or (info is not None and info.status == "interrupted")
+    if incumbent is not None and not done:
         coef, stats = _tightened(p, with_cost_cutoff(coef, task, incumbent.objective), stats)
         info, found, stats = _run(p, coef, _remaining(settings, stats), incumbent, stats)
         point = _polished(p, coef, found) if found is not None else incumbent
-    elif point is None and not out_of_time:
+    elif point is None and not done:
         info, point, stats = _run(p, coef, _remaining(settings, stats), None, stats)
         point = _polished(p, coef, point) if point is not None else None
     if point is None:
+        if info is not None and info.status == "interrupted":
+            raise KeyboardInterrupt(f"{name} was interrupted (SIGINT) before a feasible point")
         if info is not None and info.status == "time_limit":
             raise NoIncumbentError(
                 f"{name} reached the time limit ({limit} s) without a feasible point; "

@@ -155,7 +155,8 @@ def test_the_pool_never_hands_out_a_worker_twice():
     Stand-in workers (no process), so that nothing is started.
 
     Catches: an idle worker handed to two races (the old pool marked a worker busy only
-    when its job was sent: two races from two threads could write to one worker).
+    when its job was sent: two races from two threads could write to one worker), and a
+    reservation left behind when a new worker fails to start.
     """
     import threading
 
@@ -190,6 +191,22 @@ def test_the_pool_never_hands_out_a_worker_twice():
             t.join()
         handed = [id(w) for pair in got for w in pair]
         assert len(handed) == 8 == len(set(handed))
+        # a worker that will not start: the idle one taken before it is free again
+        for w in fakes.values():
+            w.busy = "other race"
+        fakes[-1].busy = None
+
+        def fails(verbose):
+            raise OSError("no process")
+
+        real = _race_pool.Worker
+        _race_pool.Worker = fails
+        try:
+            with pytest.raises(OSError, match="no process"):
+                _race_pool.workers(RUNS, False)
+        finally:
+            _race_pool.Worker = real
+        assert fakes[-1].busy is None
     finally:
         _race_pool._WORKERS.clear()
         _race_pool._WORKERS.update(saved)

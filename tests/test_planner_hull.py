@@ -148,20 +148,35 @@ def test_count_bounds_below_the_relaxation_are_trivial(short_box):
     [
         dict(formulation="hull"),
         dict(formulation="hull", mode_counts=True),
-        dict(formulation="auto", mode_counts="auto"),
+        dict(formulation="auto", mode_counts="auto", first_point="erm"),
         {},
     ],
 )
-def test_same_optimum_as_enumeration(short_box, options):
+def test_same_optimum_as_enumeration(short_box, options, monkeypatch):
     """SCIP with the hull (and the counts, and "auto", which takes both on the box) proves
     the enumerated optimum (to 1e-6), and the plan records the options (the default plan
-    records neither) and, for "auto", what it took.
+    records neither) and, for "auto", what it took. The "auto" case starts from the "erm"
+    point, so that its second solve has a cost cutoff and the count bounds are computed
+    and given to SCIP (with SCIP's own first point N = 3 is proven in the first solve,
+    before any count bound).
 
-    Catches: anything that cuts off the optimum or leaves its cost changed; "auto" taking
-    the big-M rows on the box (D = 0), or not recording what it took.
+    Catches: anything that cuts off the optimum or leaves its cost changed (count bounds
+    included); "auto" taking the big-M rows on the box (D = 0), or not recording it.
     """
+    from sdlcs_jax.planners.miqp import _strategy
+
     system, task, _, _, best = short_box
+    real, calls = _strategy.count_bounds, []
+
+    def spy(*args, **kwargs):
+        calls.append(real(*args, **kwargs))
+        return calls[-1]
+
+    monkeypatch.setattr(_strategy, "count_bounds", spy)
     plan = plan_miqpcc(system, task, time_limit=60, **options)
+    assert bool(calls) == ("first_point" in options)
+    for lo, hi, _ in calls:  # bounds that bite: SCIP solved with a count restricted
+        assert np.any(lo > 0) or np.any(hi < task.horizon)
     assert plan.status == "optimal"
     assert plan.objective == pytest.approx(best, rel=1e-6)
     assert plan.settings.get("formulation") == options.get("formulation")

@@ -6,7 +6,11 @@ tests/golden/ holds both files as the CLI wrote them before their schema moved o
 record gained `mode_agreement_acting` and `mode_channels_left_out` (issue 19's mode-agreement
 fix), inserted after `mode_agreement_per_channel`; and the noise-free replay's deviations
 moved in their last digits (<= 1e-15 here) when the replay became the verifier's own JAX
-rollout (issue 13) instead of the numpy reference simulator. Every other byte is as the old
+rollout (issue 13) instead of the numpy reference simulator; and each verify record gained
+`terminal_violations` after `violations` (the same pass's terminal-set count, which `Report`
+had and its summary left out; the two values in the golden are forced by its other counts: the
+dual plan violates its terminal row x1_N_upper in every sample, the box plan nothing). Every
+other byte is as the old
 CLI wrote it.
 """
 
@@ -89,3 +93,37 @@ def test_verify_document_refuses_a_record_of_other_settings(written):
     other = VerifyRecord("p.json", plan, dataclasses.replace(report, seed=8))
     with pytest.raises(ValueError, match="seed"):
         verify_document([other], samples=1000, seed=7, confidence=0.95, events="all")
+
+
+def test_a_record_carries_the_terminal_count_of_the_same_pass():
+    """A verify record's `terminal_violations` is the `violations` of events="terminal" on the
+    same seed, and the analytic 5 % of its only terminal row, on a plan whose running row fails
+    about half the samples (so it is not the all-constraints count); the other keys are those
+    of the files written before it (`.get` reads both). Catches: the key missing, holding
+    `violations`, or counted on the other events."""
+    import numpy as np
+    from helpers import SYSTEM, N, U, analytic_moments, task_with
+    from scipy.stats import norm
+
+    import sdlcs_jax as sj
+
+    means, covs = analytic_moments()
+    running = sj.upper(0, means[2, 0], 2, 0.1, "running", "x1_run")  # P(fail) = 1/2 at k = 2
+    b = means[N, 0] + np.sqrt(covs[N, 0, 0]) * norm.ppf(0.95)  # P(fail) = 0.05 at k = N
+    plan = sj.plan_from_inputs(
+        SYSTEM, task_with([running, sj.upper(0, b, 2, 0.1, "terminal", "x1_N")]), U
+    )
+    n = 20_000
+    full = sj.verify(plan, n, seed=1, progress=False)
+    term = sj.verify(plan, n, seed=1, events="terminal", progress=False)
+    doc = verify_document(
+        [VerifyRecord("p.json", plan, full)], samples=n, seed=1, confidence=0.95, events="all"
+    )
+    rec = json.loads(json.dumps(doc, allow_nan=False))["results"][0]
+    assert rec["terminal_violations"] == term.violations
+    assert abs(term.violations / n - 0.05) < 4 * np.sqrt(0.05 * 0.95 / n)
+    assert rec["violations"] > 0.4 * n > rec["terminal_violations"]
+    old = json.loads((GOLDEN / "verify_report.json").read_text())["results"][0]
+    assert [k for k in rec if k != "terminal_violations"] == [
+        k for k in old if k != "terminal_violations"
+    ]

@@ -180,6 +180,13 @@ def test_plan_page_shows_the_provenance(report_dir):
         assert fact in text
     assert str(FAILING) in text and f"{SAMPLES:,}" in text
     assert "unit not stated" in text  # the systems define no units, and the page says so
+    # the terminal-set count of the same pass, in its own row (test_records tells it apart
+    # from `violations` on a plan where the two differ; the cartpole's never do)
+    rep = sj.verify(plan, SAMPLES, SEED, progress=False)
+    row = (
+        f"terminal set violated or an LCP failed</th><td>{fmt_p(rep.terminal_violations / SAMPLES)}"
+    )
+    assert f"{row} ({rep.terminal_violations:,} of {SAMPLES:,})" in text
 
 
 def test_every_link_and_image_resolves(report_dir):

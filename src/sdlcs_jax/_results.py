@@ -95,6 +95,8 @@ class Report:
         return {
             "samples": self.samples,
             "violations": self.violations,
+            # added to sdlcs-report/1 later: a reader of older files takes it with .get
+            "terminal_violations": self.terminal_violations,
             "violation_probability": self.probability,
             "ci": list(self.ci),
             "wilson": list(self.wilson),

@@ -244,6 +244,11 @@ def plan_page(
             (f"{r.confidence:.0%} Wilson", fmt_ci(r.wilson)),
             ("planned Delta", delta),
             ("events counted", esc(r.events)),
+            (
+                "terminal set violated or an LCP failed",
+                f"{fmt_p(r.terminal_violations / r.samples)} "
+                f"({r.terminal_violations:,} of {r.samples:,})",
+            ),
             ("LCP failures", f"{r.lcp_failures:,} samples ({r.failed_solves:,} solves)"),
             (
                 "LCPs with several solutions",

@@ -2,8 +2,12 @@
 
 Format ``"sdlcs-report/1"`` (verify): the run's settings and one record per plan, the
 `Report.to_dict` summary followed by where the plan came from (``plan``, ``system``,
-``method``, ``plan_status``, ``seed``). Format ``"sdlcs-check/1"`` (check): the checks file,
-the family-wise rule and bound, and one `CheckOutcome.to_dict` per entry. The key order is
+``method``, ``plan_status``, ``seed``). A record's ``terminal_violations`` (the samples that
+violate a terminal-set constraint or fail an LCP, counted in the same pass: the
+``violations`` of ``events="terminal"``) came later; files written before lack it, so a reader
+of both takes it with ``record.get("terminal_violations")``. Format ``"sdlcs-check/1"``
+(check): the checks file, the family-wise rule and bound, and one `CheckOutcome.to_dict` per
+entry. The key order is
 part of the format: a file is written the same, byte for byte, for the same results.
 """
 

@@ -8,16 +8,23 @@ several test files use (import them from here, never from another test file).
 * MIQPCC plans: `check_plan_by_hand` (every constraint of the paper's MIQPCC re-derived, the
   covariance and psi from MODELS.md in numpy);
 * the contact-free linear test system `SYSTEM` and `terminal_plan(p)`, a plan whose only
-  constraint fails with probability exactly p.
+  constraint fails with probability exactly p;
+* plan files: `input_plan`, `mutate`, and the table of malformed files `MALFORMED_FILES`
+  (with `PLAN_BASE`, `BAD_CASES`; built on first use);
+* `rollout_draws`: the verifier's own random draws of a plan's first samples, in physical
+  units, for references that replay them one sample at a time.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 import itertools
+import json
 import math
 from statistics import NormalDist
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -404,3 +411,202 @@ def terminal_plan(p_true, delta=0.2):
     b = means[N, 0] + np.sqrt(covs[N, 0, 0]) * norm.ppf(1 - p_true)
     task = task_with([sj.upper(0, b, 2, 0.1, "terminal", "x1_N")], delta)
     return sj.plan_from_inputs(SYSTEM, task, U)
+
+
+def rollout_draws(plan, samples, seed):
+    """The verifier's own draws of its first `samples` samples, in physical units: parameters,
+    x0, w (S, N, nx) and v (S, N, nc); the factors checked against the covariances here."""
+    from sdlcs_jax import _rollout
+
+    BLOCK = _rollout.BLOCK
+
+    system, task = plan.system, plan.task
+    spec = _rollout.make_spec(system, task, "all")
+    for L, cov in ((spec.L0, task.Sigma0), (spec.Lw, system.W), (spec.Lv, system.V)):
+        np.testing.assert_allclose(L @ L.T, np.asarray(cov), rtol=1e-12, atol=1e-300)
+    key = sj.sample_key(plan, seed)  # the verifier's key of this plan's samples
+    draw = jax.jit(lambda b: _rollout._draw(spec, key, b))
+    parts = [draw(b) for b in range(-(-samples // BLOCK))]
+    theta, e0, w, v = (np.concatenate([np.asarray(p[i]) for p in parts], axis=-1) for i in range(4))
+    params = {
+        name: spec.unc_mean[j] + spec.unc_std[j] * theta[j] for j, name in enumerate(spec.unc_names)
+    }
+    x0 = np.asarray(task.x0)[:, None] + spec.L0 @ e0  # (nx, S)
+    w = np.einsum("ir,krs->ski", spec.Lw, w)
+    v = np.einsum("ir,krs->ski", spec.Lv, v)
+    return params, x0.T, w, v
+
+
+# --- from test_plan_io.py: the malformed plan files (test_plan_io loads them, test_cli runs
+# them through the command line)
+
+
+def input_plan(name="sliding_box"):
+    """A benchmark plan of seeded random inputs (no solver): the base of the malformed files."""
+    system, task = systems.get(name, delta=0.1)
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(task.horizon, system.nu))
+    return sj.plan_from_inputs(system, task, u)
+
+
+def mutate(data, path, value=None, delete=False):
+    """`data` (a plan file's dict) with the node at `path` set to `value` or deleted."""
+    data = copy.deepcopy(data)
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    if delete:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return data
+
+
+def _deep_list(depth):
+    value = []
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+def _case_id(path, value) -> str:
+    shown = repr(value)
+    return ".".join(map(str, path)) + "=" + (shown if len(shown) <= 20 else shown[:17] + "...")
+
+
+@functools.cache
+def _plan_file_cases():
+    """(PLAN_BASE, BAD_CASES, MALFORMED_FILES), built at their first use: making the plan takes
+    about 1.5 s, which the subprocess scripts that import this module need not pay."""
+    from sdlcs_jax._plan_io import plan_to_dict
+    from sdlcs_jax._task import MAX_HORIZON
+
+    BASE = plan_to_dict(input_plan())
+    BAD_CASES = [
+        (("format",), "sdlcs-plan/9", r"format: unsupported format 'sdlcs-plan/9'"),
+        (("task", "horizon"), -3, r"task\.horizon: expected a positive integer, got -3"),
+        (("task", "horizon"), 2.5, r"task\.horizon: expected a positive integer, got 2\.5"),
+        (("task", "delta"), 0.7, r"task\.delta: expected a probability in \(0, 0\.5\], got 0\.7"),
+        (("task", "constraints", 0, "risk"), 0.0, r"task\.constraints\[0\]\.risk: expected a prob"),
+        (("system", "param_std", "mu"), -1e-5, r"system\.param_std\.mu: expected a positive std"),
+        (("system", "W"), [[1e-7, 0.0], [0.0, -1.0]], r"system\.W: covariance must be positive"),
+        (("system", "W"), [[1e-7, 1.0], [0.0, 0.0]], r"system\.W: covariance must be symmetric"),
+        (("task", "Sigma0"), [[1.0]], r"task\.Sigma0: expected shape \(2, 2\), got \(1, 1\)"),
+        (("arrays", "u"), [[0.0]] * 3, r"arrays\.u: expected shape \(20, 1\), got \(3, 1\)"),
+        (("arrays", "x", 3, 1), "fast", r"arrays\.x\[3\]\[1\]: expected a number, got string"),
+        (("arrays", "z", 0, 0), 1, r"arrays\.z\[0\]\[0\]: expected true or false"),
+        (("plan", "method"), "magic", r"plan\.method: expected one of miqpcc, nominal"),
+        (("plan", "solve_time"), -1.0, r"plan\.solve_time: expected a non-negative number"),
+        (("system", "matrices", "F", 0, 0), 0.5, r"system\.matrices\.F: does not match the model"),
+        (("system", "name"), "pendulum", r"system\.name: unknown benchmark 'pendulum'"),
+        (("task", "lambda_u"), [200.0, 1.0, 1.0], r"task\.lambda_u: expected bounds in \(0, big_m"),
+        (("task", "sigma_y"), "some", r"task\.sigma_y: expected one of paper, parametric, full"),
+        (("task", "constraints", 0, "when"), [0, 99], r"task\.constraints\[0\]\.when: steps must"),
+        # integers beyond float64 (1e400) and beyond any sensible horizon
+        (
+            ("task", "epsilon"),
+            10**400,
+            r"task\.epsilon: expected a finite number, got an integer of 401",
+        ),
+        (
+            ("system", "param_std", "mu"),
+            -(10**400),
+            r"system\.param_std\.mu: expected a finite num",
+        ),
+        (("arrays", "u", 2, 0), 10**400, r"arrays\.u\[2\]\[0\]: expected a finite number"),
+        (
+            ("task", "horizon"),
+            10**400,
+            rf"task\.horizon: expected a positive integer at most {MAX_HORIZON}, "
+            r"got an integer of 401",
+        ),
+        (
+            ("task", "horizon"),
+            MAX_HORIZON + 1,
+            rf"task\.horizon: expected a positive integer at most {MAX_HORIZON}, "
+            rf"got {MAX_HORIZON + 1}",
+        ),
+        (
+            ("plan", "settings", "deep"),
+            _deep_list(40),
+            r"plan\.settings\.deep(\[0\])+: nested deeper",
+        ),
+        # every step's covariance, and the initial state
+        (
+            ("arrays", "Sigma_x", 7),
+            [[1.0, 0.5], [0.0, 1.0]],
+            r"arrays\.Sigma_x\[7\]: covariance must be sy",
+        ),
+        (
+            ("arrays", "Sigma_x", 20),
+            [[1.0, 0.0], [0.0, -1e-6]],
+            r"arrays\.Sigma_x\[20\]: covariance must",
+        ),
+        (
+            ("arrays", "x", 0, 1),
+            BASE["task"]["x0"][1] + 1e-3,
+            r"arrays\.x\[0\]: expected task\.x0 = ",
+        ),
+        (
+            ("arrays", "Sigma_x", 0),
+            (np.asarray(BASE["task"]["Sigma0"]) * 2 + np.eye(2) * 1e-3).tolist(),
+            r"arrays\.Sigma_x\[0\]: expected task\.Sigma0 = ",
+        ),
+    ]
+
+    def _edited_text(old, new):
+        text = json.dumps(BASE)
+        assert old in text
+        return text.replace(old, new, 1)
+
+    # Every malformed-file case: (file text, message after "<file>: "). tests/test_plan_io.py
+    # loads them, tests/test_cli.py runs them through `sdlcs verify` and `sdlcs check`.
+    MALFORMED_FILES = [
+        *(
+            pytest.param(json.dumps(mutate(BASE, path, value)), message, id=_case_id(path, value))
+            for path, value, message in BAD_CASES
+        ),
+        *(
+            pytest.param(json.dumps(mutate(BASE, path, delete=True)), message, id=f"missing-{name}")
+            for path, name, message in [
+                (("task", "epsilon"), "epsilon", r"task: missing field\(s\) epsilon"),
+                (("arrays",), "arrays", r"top level: missing field\(s\) arrays"),
+                (("system", "V"), "V", r"system: missing field\(s\) V"),
+            ]
+        ),
+        pytest.param(
+            json.dumps(mutate(BASE, ("task", "colour"), "red")),
+            r"task: unknown field\(s\) colour",
+            id="extra-task.colour",
+        ),
+        *(
+            pytest.param(
+                _edited_text('"epsilon": 0.01', f'"epsilon": {token}'),
+                rf"task\.epsilon: expected a finite number, got {token}",
+                id=token,
+            )
+            for token in ("NaN", "Infinity", "-Infinity")
+        ),
+        pytest.param(
+            _edited_text(f'"x0": [{BASE["task"]["x0"][0]!r}', '"x0": [NaN'),
+            r"task\.x0\[0\]: expected a finite number, got NaN",
+            id="NaN-in-array",
+        ),
+        pytest.param(
+            _edited_text('"epsilon": 0.01', '"epsilon": 1' + "0" * 400),
+            r"task\.epsilon: expected a finite number, got an integer of 401 digits",
+            id="huge-integer-literal",
+        ),
+    ]
+    return BASE, BAD_CASES, MALFORMED_FILES
+
+
+_PLAN_FILE_CASES = ("PLAN_BASE", "BAD_CASES", "MALFORMED_FILES")
+
+
+def __getattr__(name):
+    """`PLAN_BASE` (the plan file's dict), `BAD_CASES` ((path, value, message) edits) and
+    `MALFORMED_FILES` (pytest params: file text, message after "<file>: "), made on first use."""
+    if name in _PLAN_FILE_CASES:
+        return _plan_file_cases()[_PLAN_FILE_CASES.index(name)]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

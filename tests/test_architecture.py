@@ -1,5 +1,6 @@
-"""The house rules that code can check: no private name imported across packages (an AST scan
-of src/), and the deprecated homes warn, naming the new one."""
+"""The house rules that code can check: no private name imported across packages or reached
+through a module object (AST scans of src/), no test file importing another (tests/), and the
+deprecated homes warn, naming the new one."""
 
 from __future__ import annotations
 
@@ -12,9 +13,14 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
-#: (importing module, imported dotted name) pairs that may cross a package's privacy, each
-#: with its reason. Empty: every crossing so far had a public route.
-ALLOWED: dict[tuple[str, str], str] = {}
+#: (importing module, imported or reached dotted name) pairs that may cross a package's
+#: privacy, each with its reason. Every other crossing so far had a public route.
+ALLOWED: dict[tuple[str, str], str] = {
+    ("sdlcs_jax.cartpole_nonlinear", "sdlcs_jax._rollout._draw"): (
+        "the nonlinear physics draws the verifier's own samples; _rollout.py is being split "
+        "this session by its owner, who gives the draws a public name in its new home"
+    ),
+}
 
 
 def _private(part: str) -> bool:
@@ -70,13 +76,83 @@ def private_imports(root: Path) -> list[tuple[str, str, str]]:
     return found
 
 
+def _crossing(importer: str, dotted: str, modules: set[str]) -> str | None:
+    """The rule that `importer` reaching `dotted` breaks ("package", "module"), or None."""
+    parts = dotted.split(".")
+    owner = next((".".join(parts[:i]) for i, p in enumerate(parts) if _private(p)), None)
+    if owner is not None and not (importer == owner or importer.startswith(owner + ".")):
+        return "package"
+    if _private(parts[-1]) and dotted not in modules and importer != dotted.rpartition(".")[0]:
+        return "module"
+    return None
+
+
+def _chain(node: ast.expr) -> list[str] | None:
+    """`a.b.c` as ["a", "b", "c"]; None for anything but names and attributes."""
+    names = []
+    while isinstance(node, ast.Attribute):
+        names.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return [node.id, *reversed(names)]
+
+
+def private_attributes(root: Path, top: str = "sdlcs_jax") -> list[tuple[str, str, str]]:
+    """Every private name reached through a module object, as (importer, name, rule): after
+    `from . import _x` (or `import sdlcs_jax._x as x`, or `import sdlcs_jax._x`), the attribute
+    `_x._helper` is the import `from ._x import _helper` written another way, and breaks the
+    same rules (`private_imports`). The module objects are the names an import binds (at any
+    depth of the file) to a module under `root`; a name rebound later is not followed."""
+    modules = {_module_name(f, root)[0] for f in root.rglob("*.py")}
+    found = set()
+    for f in sorted(root.rglob("*.py")):
+        importer, is_package = _module_name(f, root)
+        package = importer if is_package else importer.rpartition(".")[0]
+        tree = ast.parse(f.read_text(), str(f))
+        bound: dict[str, str] = {}  # local name -> the module it holds
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    target = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    target = node.module or ""
+                for a in node.names:
+                    if f"{target}.{a.name}" in modules:
+                        bound[a.asname or a.name] = f"{target}.{a.name}"
+            elif isinstance(node, ast.Import):
+                for a in node.names:
+                    if a.name.split(".")[0] != top:
+                        continue
+                    if a.asname:
+                        bound[a.asname] = a.name
+                    else:  # `import a.b.c` binds `a`
+                        bound[a.name.split(".")[0]] = a.name.split(".")[0]
+        for node in ast.walk(tree):
+            chain = _chain(node) if isinstance(node, ast.Attribute) else None
+            if not chain or chain[0] not in bound:
+                continue
+            dotted = bound[chain[0]]
+            for attr in chain[1:]:  # down the modules to the first name that is not one
+                dotted = f"{dotted}.{attr}"
+                if dotted not in modules:
+                    break
+            rule = _crossing(importer, dotted, modules)
+            if rule is not None:
+                found.add((importer, dotted, rule))
+    return sorted(found)
+
+
 def test_no_private_name_is_imported_across_packages():
     """Catches: e.g. `from .lcp._numpy_lemke import lemke` in `sdlcs_jax._simulate` (what
-    there was: `sdlcs_jax.lcp` exports it as `numpy_lemke`), or a private helper such as
-    `_shape_error` imported from another module."""
-    found = [f for f in private_imports(SRC) if (f[0], f[1]) not in ALLOWED]
+    there was: `sdlcs_jax.lcp` exports it as `numpy_lemke`), a private helper such as
+    `_shape_error` imported from another module, or reached through its module
+    (`_verify._validate(...)` in `_cluster`, what there was: now `validate_arguments`)."""
+    every = private_imports(SRC) + private_attributes(SRC)
+    found = [f for f in every if (f[0], f[1]) not in ALLOWED]
     assert found == []
-    assert all((imp, name) in {(f[0], f[1]) for f in private_imports(SRC)} for imp, name in ALLOWED)
+    assert all((imp, name) in {(f[0], f[1]) for f in every} for imp, name in ALLOWED)  # none stale
 
 
 def test_the_scan_finds_each_kind_of_crossing(tmp_path):
@@ -97,6 +173,56 @@ def test_the_scan_finds_each_kind_of_crossing(tmp_path):
         ("sdlcs_jax.other.bad", "sdlcs_jax.sub._impl", "package"),
         ("sdlcs_jax.other.bad", "sdlcs_jax.sub._impl.X", "package"),
     ]
+
+
+def test_the_scan_finds_private_names_reached_through_a_module(tmp_path):
+    """The attribute scan on a small tree: a private name of another module through the
+    module object (`from .. import _core` then `_core._helper`; `import sdlcs_jax._core as c`
+    then `c._helper`; `import sdlcs_jax._core` then `sdlcs_jax._core._helper`), a package's
+    private module through its parent (`sub._impl`); not a public name through a private
+    module of an enclosing package, nor a module's own names, nor another package's names."""
+    pkg = tmp_path / "sdlcs_jax"
+    for d in (pkg, pkg / "sub", pkg / "other"):
+        d.mkdir()
+        (d / "__init__.py").write_text("")
+    (pkg / "_core.py").write_text("VALUE = 1\n_helper = 2\n")
+    (pkg / "sub" / "_impl.py").write_text("X = 1\n")
+    (pkg / "sub" / "api.py").write_text(
+        "from . import _impl\nfrom .. import _core\nimport numpy as np\n"
+        "A = _impl.X + _core.VALUE + np._private\n"
+    )
+    (pkg / "other" / "bad.py").write_text(
+        "from .. import _core, sub\nimport sdlcs_jax._core as c\nimport sdlcs_jax._core\n"
+        "def f():\n    return _core._helper + c._helper + sdlcs_jax._core._helper + sub._impl.X\n"
+    )
+    assert private_attributes(tmp_path) == [
+        ("sdlcs_jax.other.bad", "sdlcs_jax._core._helper", "module"),
+        ("sdlcs_jax.other.bad", "sdlcs_jax.sub._impl", "package"),
+        ("sdlcs_jax.other.bad", "sdlcs_jax.sub._impl.X", "package"),
+    ]
+    assert private_imports(tmp_path) == []  # what only the attribute scan sees
+
+
+def test_no_test_file_imports_another():
+    """Shared test code lives in tests/helpers.py (and the report tests' reader in
+    tests/report_reader.py), never in a test file that another imports (which runs its tests'
+    module-level set-up, and ties the two files together). Scans every import in tests/,
+    nested ones included. Catches: `from test_plan_io import MALFORMED_FILES` in test_cli (what
+    there was), or `from test_verify import rollout_draws` inside a test function."""
+    tests = Path(__file__).resolve().parent
+    test_files = {f.stem for f in tests.rglob("test_*.py")}
+    found = []
+    for f in sorted(tests.rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, ast.ImportFrom):
+                names = [node.module or ""] + [a.name for a in node.names if not node.module]
+            elif isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            else:
+                continue
+            parts = [n.removeprefix("tests.").split(".")[0] for n in names]
+            found += [(f.name, n) for n, p in zip(names, parts, strict=True) if p in test_files]
+    assert found == []
 
 
 @pytest.mark.parametrize(

@@ -74,7 +74,7 @@ def test_matches_scipy_solve_ivp_on_the_verifiers_samples():
     Catches: the input not held over dt (e.g. interpolated), w added before the step instead
     of after, too few RK4 substeps for the walls (at 10 the states of 256 samples are up to
     1.5e-5 off, benchmarks/results/cartpole_nonlinear.json)."""
-    from test_verify import rollout_draws
+    from helpers import rollout_draws
 
     plan = sj.load_plan(STORED / "cartpole_softwalls_miqpcc_d0.1.json")
     n = 4

@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from test_report import _drawn, _harness, _parse, _screenshot, broken_references
+from report_reader import broken_references, browser_harness, drawn_fraction, parse_page, screenshot
 
 import sdlcs_jax as sj
 from sdlcs_jax._cli import main
@@ -58,7 +58,7 @@ def test_rows_say_what_the_json_results_say(checked):
     """Catches: rows in the file's order (a MISMATCH hidden below), an interval, sample count
     or look count that is not the test's own at its stopping time, a status mislabelled."""
     results = json.loads((checked / "r.json").read_text())["results"]
-    rows = _parse(checked / "report" / "index.html").rows
+    rows = parse_page(checked / "report" / "index.html").rows
     assert [(r[0][0], r[9][0], r[11][0]) for r in rows] == EXPECTED
     for row in rows:
         res = results[int(row[0][0])]
@@ -71,7 +71,7 @@ def test_rows_say_what_the_json_results_say(checked):
 def test_links_and_the_figure_resolve_and_a_missing_one_is_found(checked, tmp_path):
     report = checked / "report"
     assert broken_references(report) == []
-    assert _parse(report / "index.html").srcs == ["intervals.png"]
+    assert parse_page(report / "index.html").srcs == ["intervals.png"]
     broken = tmp_path / "broken"
     shutil.copytree(report, broken)
     (broken / "intervals.png").unlink()
@@ -90,11 +90,11 @@ def test_browser_renders_the_check_report_and_misses_a_figure(checked, tmp_path)
     """Catches: a page the browser shows blank, a figure it cannot decode (or that is absent:
     the same harness on a copy without the figure reports it)."""
     report = checked / "report"
-    shot = _screenshot(report / "index.html", tmp_path / "shot.png", "1280,1000")
-    assert _drawn(shot) > 0.05
+    shot = screenshot(report / "index.html", tmp_path / "shot.png", "1280,1000")
+    assert drawn_fraction(shot) > 0.05
 
     def images(root: Path) -> list:
-        found = _harness(root / "index.html", tmp_path / f"harness-{root.name}.html")
+        found = browser_harness(root / "index.html", tmp_path / f"harness-{root.name}.html")
         assert found["errors"] == [] and len(found["pages"]) == 1
         return [width for _, width in found["images"]]
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_plan_io import MALFORMED_FILES
+from helpers import MALFORMED_FILES
 
 from sdlcs_jax import load_plan, plan_from_inputs, save_plan, systems
 from sdlcs_jax._cli import _parser, main
@@ -153,7 +153,7 @@ def _files(root: Path) -> set[Path]:
 
 @pytest.mark.parametrize("text, message", MALFORMED_FILES)
 def test_verify_every_malformed_case_exit_2(plan_dir, tmp_path, capsys, text, message):
-    # the loader's table of malformed files (tests/test_plan_io.py), through the command line
+    # the loader's table of malformed files (tests/helpers.py), through the command line
     bad = plan_dir / "c.json"
     bad.write_text(text)
     before = _files(tmp_path)

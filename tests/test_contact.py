@@ -8,6 +8,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from helpers import rollout_draws
 
 import sdlcs_jax as sj
 from sdlcs_jax import contact, lcp
@@ -81,12 +82,6 @@ def test_models_match_brute_force_on_random_lcps(n, diagonal, seed):
         for s in range(4):
             traj_lam, _, _, _ = lcp.numpy_lemke(np.asarray(model.matrix(F)), model.shift(Q[:, s]))
             np.testing.assert_allclose(traj_lam, brute_force(F, Q[:, s], m, c)[0], atol=1e-9)
-
-
-def rollout_draws(plan, samples, seed):
-    from test_verify import rollout_draws as draws
-
-    return draws(plan, samples, seed)
 
 
 @pytest.mark.parametrize(

@@ -4,7 +4,7 @@ out without running the samples before them; and the CLI's crash status."""
 import jax
 import numpy as np
 import pytest
-from test_verify import terminal_plan
+from helpers import terminal_plan
 
 from sdlcs_jax import _cli
 from sdlcs_jax._cluster import count_blocks

@@ -12,6 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import MALFORMED_FILES, input_plan, mutate
+from helpers import PLAN_BASE as BASE
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -26,12 +28,7 @@ from sdlcs_jax._plan_io import (
 )
 from sdlcs_jax._task import MAX_HORIZON
 
-
-def _plan(name="sliding_box"):
-    system, task = systems.get(name, delta=0.1)
-    rng = np.random.default_rng(0)
-    u = rng.normal(size=(task.horizon, system.nu))
-    return plan_from_inputs(system, task, u)
+_plan, _mutate = input_plan, mutate
 
 
 def _custom_plan():
@@ -250,138 +247,6 @@ def test_benchmark_kind(tmp_path):
     data = json.loads((tmp_path / "b.json").read_text())
     assert data["format"] == "sdlcs-plan/1" and data["system"]["kind"] == "benchmark"
     assert data["task"]["u_min"] == [None]  # unbounded input, as JSON null
-
-
-def _mutate(data, path, value=None, delete=False):
-    data = copy.deepcopy(data)
-    node = data
-    for key in path[:-1]:
-        node = node[key]
-    if delete:
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
-    return data
-
-
-def _deep_list(depth):
-    value = []
-    for _ in range(depth):
-        value = [value]
-    return value
-
-
-BASE = plan_to_dict(_plan())
-
-BAD_CASES = [
-    (("format",), "sdlcs-plan/9", r"format: unsupported format 'sdlcs-plan/9'"),
-    (("task", "horizon"), -3, r"task\.horizon: expected a positive integer, got -3"),
-    (("task", "horizon"), 2.5, r"task\.horizon: expected a positive integer, got 2\.5"),
-    (("task", "delta"), 0.7, r"task\.delta: expected a probability in \(0, 0\.5\], got 0\.7"),
-    (("task", "constraints", 0, "risk"), 0.0, r"task\.constraints\[0\]\.risk: expected a prob"),
-    (("system", "param_std", "mu"), -1e-5, r"system\.param_std\.mu: expected a positive std"),
-    (("system", "W"), [[1e-7, 0.0], [0.0, -1.0]], r"system\.W: covariance must be positive"),
-    (("system", "W"), [[1e-7, 1.0], [0.0, 0.0]], r"system\.W: covariance must be symmetric"),
-    (("task", "Sigma0"), [[1.0]], r"task\.Sigma0: expected shape \(2, 2\), got \(1, 1\)"),
-    (("arrays", "u"), [[0.0]] * 3, r"arrays\.u: expected shape \(20, 1\), got \(3, 1\)"),
-    (("arrays", "x", 3, 1), "fast", r"arrays\.x\[3\]\[1\]: expected a number, got string"),
-    (("arrays", "z", 0, 0), 1, r"arrays\.z\[0\]\[0\]: expected true or false"),
-    (("plan", "method"), "magic", r"plan\.method: expected one of miqpcc, nominal"),
-    (("plan", "solve_time"), -1.0, r"plan\.solve_time: expected a non-negative number"),
-    (("system", "matrices", "F", 0, 0), 0.5, r"system\.matrices\.F: does not match the model"),
-    (("system", "name"), "pendulum", r"system\.name: unknown benchmark 'pendulum'"),
-    (("task", "lambda_u"), [200.0, 1.0, 1.0], r"task\.lambda_u: expected bounds in \(0, big_m"),
-    (("task", "sigma_y"), "some", r"task\.sigma_y: expected one of paper, parametric, full"),
-    (("task", "constraints", 0, "when"), [0, 99], r"task\.constraints\[0\]\.when: steps must"),
-    # integers beyond float64 (1e400) and beyond any sensible horizon
-    (
-        ("task", "epsilon"),
-        10**400,
-        r"task\.epsilon: expected a finite number, got an integer of 401",
-    ),
-    (("system", "param_std", "mu"), -(10**400), r"system\.param_std\.mu: expected a finite num"),
-    (("arrays", "u", 2, 0), 10**400, r"arrays\.u\[2\]\[0\]: expected a finite number"),
-    (
-        ("task", "horizon"),
-        10**400,
-        rf"task\.horizon: expected a positive integer at most {MAX_HORIZON}, got an integer of 401",
-    ),
-    (
-        ("task", "horizon"),
-        MAX_HORIZON + 1,
-        rf"task\.horizon: expected a positive integer at most {MAX_HORIZON}, got {MAX_HORIZON + 1}",
-    ),
-    (("plan", "settings", "deep"), _deep_list(40), r"plan\.settings\.deep(\[0\])+: nested deeper"),
-    # every step's covariance, and the initial state
-    (
-        ("arrays", "Sigma_x", 7),
-        [[1.0, 0.5], [0.0, 1.0]],
-        r"arrays\.Sigma_x\[7\]: covariance must be sy",
-    ),
-    (
-        ("arrays", "Sigma_x", 20),
-        [[1.0, 0.0], [0.0, -1e-6]],
-        r"arrays\.Sigma_x\[20\]: covariance must",
-    ),
-    (("arrays", "x", 0, 1), BASE["task"]["x0"][1] + 1e-3, r"arrays\.x\[0\]: expected task\.x0 = "),
-    (
-        ("arrays", "Sigma_x", 0),
-        (np.asarray(BASE["task"]["Sigma0"]) * 2 + np.eye(2) * 1e-3).tolist(),
-        r"arrays\.Sigma_x\[0\]: expected task\.Sigma0 = ",
-    ),
-]
-
-
-def _case_id(path, value) -> str:
-    shown = repr(value)
-    return ".".join(map(str, path)) + "=" + (shown if len(shown) <= 20 else shown[:17] + "...")
-
-
-def _edited_text(old, new):
-    text = json.dumps(BASE)
-    assert old in text
-    return text.replace(old, new, 1)
-
-
-# Every malformed-file case: (file text, message after "<file>: "). tests/test_cli.py runs the
-# same table through `sdlcs verify`.
-MALFORMED_FILES = [
-    *(
-        pytest.param(json.dumps(_mutate(BASE, path, value)), message, id=_case_id(path, value))
-        for path, value, message in BAD_CASES
-    ),
-    *(
-        pytest.param(json.dumps(_mutate(BASE, path, delete=True)), message, id=f"missing-{name}")
-        for path, name, message in [
-            (("task", "epsilon"), "epsilon", r"task: missing field\(s\) epsilon"),
-            (("arrays",), "arrays", r"top level: missing field\(s\) arrays"),
-            (("system", "V"), "V", r"system: missing field\(s\) V"),
-        ]
-    ),
-    pytest.param(
-        json.dumps(_mutate(BASE, ("task", "colour"), "red")),
-        r"task: unknown field\(s\) colour",
-        id="extra-task.colour",
-    ),
-    *(
-        pytest.param(
-            _edited_text('"epsilon": 0.01', f'"epsilon": {token}'),
-            rf"task\.epsilon: expected a finite number, got {token}",
-            id=token,
-        )
-        for token in ("NaN", "Infinity", "-Infinity")
-    ),
-    pytest.param(
-        _edited_text(f'"x0": [{BASE["task"]["x0"][0]!r}', '"x0": [NaN'),
-        r"task\.x0\[0\]: expected a finite number, got NaN",
-        id="NaN-in-array",
-    ),
-    pytest.param(
-        _edited_text('"epsilon": 0.01', '"epsilon": 1' + "0" * 400),
-        r"task\.epsilon: expected a finite number, got an integer of 401 digits",
-        id="huge-integer-literal",
-    ),
-]
 
 
 @pytest.mark.parametrize("text, message", MALFORMED_FILES)

@@ -12,7 +12,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import DT, SYSTEM, N, U, analytic_moments, task_with, terminal_plan
+from helpers import (
+    DT,
+    SYSTEM,
+    N,
+    U,
+    analytic_moments,
+    rollout_draws,
+    task_with,
+    terminal_plan,
+)
 from scipy import stats
 
 import sdlcs_jax as sj
@@ -452,28 +461,6 @@ CROSS_CHECK_PLANS = {
     "dual_manipulators": "dual_manipulators_miqpcc_lcp_d0.2.json",
 }
 CROSS_CHECK_SAMPLES = BLOCK
-
-
-def rollout_draws(plan, samples, seed):
-    """The verifier's own draws of its first `samples` samples, in physical units: parameters,
-    x0, w (S, N, nx) and v (S, N, nc); the factors checked against the covariances here."""
-    from sdlcs_jax import _rollout
-
-    system, task = plan.system, plan.task
-    spec = _rollout.make_spec(system, task, "all")
-    for L, cov in ((spec.L0, task.Sigma0), (spec.Lw, system.W), (spec.Lv, system.V)):
-        np.testing.assert_allclose(L @ L.T, np.asarray(cov), rtol=1e-12, atol=1e-300)
-    key = sj.sample_key(plan, seed)  # the verifier's key of this plan's samples
-    draw = jax.jit(lambda b: _rollout._draw(spec, key, b))
-    parts = [draw(b) for b in range(-(-samples // BLOCK))]
-    theta, e0, w, v = (np.concatenate([np.asarray(p[i]) for p in parts], axis=-1) for i in range(4))
-    params = {
-        name: spec.unc_mean[j] + spec.unc_std[j] * theta[j] for j, name in enumerate(spec.unc_names)
-    }
-    x0 = np.asarray(task.x0)[:, None] + spec.L0 @ e0  # (nx, S)
-    w = np.einsum("ir,krs->ski", spec.Lw, w)
-    v = np.einsum("ir,krs->ski", spec.Lv, v)
-    return params, x0.T, w, v
 
 
 @pytest.mark.parametrize("name", systems.names())

@@ -279,7 +279,7 @@ def verify_many(
             _verify.verify(p if isinstance(p, Plan) else load_plan(p), samples, seed, **settings)
             for p in plans
         ]
-    _verify._validate(samples, confidence, events)
+    _verify.validate_arguments(samples, confidence, events)
     runners, local = [], []
     for p in plans:
         text, copy = _local_copy(p)

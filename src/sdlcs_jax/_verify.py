@@ -44,7 +44,9 @@ __all__ = [
 ]
 
 
-def _validate(samples, confidence, events):
+def validate_arguments(samples, confidence, events) -> None:
+    """The checks of `verify`'s, `check`'s and `verify_many`'s common arguments (ValueError
+    naming the argument and the expected form)."""
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise ValueError(f"samples: expected a positive integer, got {samples!r}")
     if not (0 < confidence < 1):
@@ -104,7 +106,7 @@ def verify(
     Returns:
         A `Report` (its `contact_model` names the model).
     """
-    _validate(samples, confidence, events)
+    validate_arguments(samples, confidence, events)
     check_choice("rng", rng, RNGS)
     contact = parse_contact_model(contact_model)
     contact.validate(plan.system.nc, "verify: contact_model")
@@ -230,7 +232,7 @@ def trajectories(
         dict with `x` (S, N+1, nx), `lam` (S, N, nc), `y` (S, N, nc), `violated` (S,) for
         `events="all"`.
     """
-    _validate(samples, 0.5, "all")
+    validate_arguments(samples, 0.5, "all")
     contact = parse_contact_model(contact_model)
     contact.validate(plan.system.nc, "trajectories: contact_model")
     runner = Runner(plan, seed, "all", solver, None, (samples,), contact=contact, rng=rng)
@@ -299,7 +301,7 @@ def check(
     delta = float(delta)
     if not (0 < delta < 1):
         raise ValueError(f"delta: expected a probability in (0, 1), got {delta!r}")
-    _validate(max_samples, confidence, events)
+    validate_arguments(max_samples, confidence, events)
     check_choice("rng", rng, RNGS)
     test = SequentialTest(delta, confidence)
     looks = look_schedule(int(max_samples))

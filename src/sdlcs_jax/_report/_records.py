@@ -7,8 +7,8 @@ violate a terminal-set constraint or fail an LCP, counted in the same pass: the
 ``violations`` of ``events="terminal"``) came later; files written before lack it, so a reader
 of both takes it with ``record.get("terminal_violations")``. Format ``"sdlcs-check/1"``
 (check): the checks file, the family-wise rule and bound, and one `CheckOutcome.to_dict` per
-entry. The key order is
-part of the format: a file is written the same, byte for byte, for the same results.
+entry. The key order is part of the format: a file is written the same, byte for byte, for
+the same results.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
@@ -24,7 +25,7 @@ from sdlcs_jax._checks import (
 from sdlcs_jax._cli import EXIT_FAIL, EXIT_OK, EXIT_UNDECIDED, EXIT_USAGE, main
 
 sys.path.insert(0, os.path.dirname(__file__))
-from helpers import terminal_plan  # noqa: E402
+from helpers import rollout_draws, terminal_plan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STORED = ROOT / "verify" / "plans"
@@ -146,6 +147,8 @@ def jax_key_data(key):
 GOLDEN = {
     "cartpole_softwalls_miqpcc_lcp_d0.02.json": (20_000, (878, (0, 0, 9, 0, 0, 869))),
     "sliding_box_miqpcc_d0.1.json": (20_000, (150, (0, 0, 150, 0, 0))),
+    # P = 0.114 against a planned 0.2; its first samples are replayed in numpy below
+    "dual_manipulators_miqpcc_lcp_d0.2.json": (20_000, (2284, (0, 0, 2284))),
 }
 
 
@@ -155,6 +158,38 @@ def test_same_seed_same_numbers(name):
     rep = sj.verify(sj.load_plan(STORED / name), samples, seed=0)
     per = tuple(int(round(v * samples)) for v in rep.per_constraint.values())
     assert (rep.violations, per) == expected
+
+
+def test_dual_golden_first_samples_against_a_numpy_loop():
+    """The first 256 samples of the dual manipulators' GOLDEN run (seed 0) replayed by a numpy
+    loop (numpy Lemke, one sample and step at a time) on the verifier's own draws: the same
+    violating samples, constraint by constraint, as `verify`'s counts of those samples. The
+    GOLDEN counts are the verifier's (regression numbers); this ties their seed's samples to an
+    independent rollout. Catches: a change of the dual's draws or rollout that keeps the
+    counts' order of magnitude (a sample flipped here is a count changed there)."""
+    from sdlcs_jax.lcp import numpy_lemke
+
+    plan = sj.load_plan(STORED / "dual_manipulators_miqpcc_lcp_d0.2.json")
+    n = 256
+    params, x0, w, v = rollout_draws(plan, n, 0)
+    mats = jax.jit(jax.vmap(plan.system.matrices))(params).as_dict()  # field -> (S, ...)
+    u = np.asarray(plan.u)
+    G, b, _, active = plan.task.constraint_arrays()
+    per = np.zeros((n, G.shape[0]), dtype=bool)  # sample s violates row l at some step
+    for s in range(n):
+        A, B, C, g, D, E, F, h = (mats[f][s] for f in ("A", "B", "C", "g", "D", "E", "F", "h"))
+        x = np.empty((plan.task.horizon + 1, plan.system.nx))
+        x[0] = x0[s]
+        for k in range(plan.task.horizon):
+            lam, _, status, _ = numpy_lemke(F, D @ x[k] + E @ u[k] + h + v[s, k])
+            assert status == "success", (s, k)
+            x[k + 1] = A @ x[k] + B @ u[k] + C @ lam + g + w[s, k]
+        per[s] = np.any((x @ G.T > b).T & active, axis=1)
+    rep = sj.verify(plan, n, seed=0, progress=False)
+    assert rep.lcp_failures == 0
+    assert rep.violations == int(per.any(axis=1).sum())
+    assert [round(r * n) for r in rep.per_constraint.values()] == per.sum(axis=0).tolist()
+    assert 10 < rep.violations < n - 10  # both verdicts occur among these samples
 
 
 # --- checks files, family-wise control, exit statuses -----------------------------------

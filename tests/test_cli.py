@@ -15,7 +15,7 @@ import pytest
 from helpers import MALFORMED_FILES
 
 from sdlcs_jax import load_plan, plan_from_inputs, save_plan, systems
-from sdlcs_jax._cli import _parser, main
+from sdlcs_jax._cli import UsageError, _parser, main
 
 
 def _cartpole_plan(delta=0.5):
@@ -259,7 +259,7 @@ def test_check_exit_status(plan_dir, tmp_path, capsys, expect, status):
     [
         ("[[check]]\nplan = 'plans/a.json'\n", "missing key 'expect'"),
         ("[[check]]\nplan = 'plans/a.json'\nexpect = 'MAYBE'\n", "expect: expected PASS"),
-        ("[[check]]\nplan = 'plans/zz.json'\nexpect = 'PASS'\n", "does not exist"),
+        ("[[check]]\nplan = 'plans/zz.json'\nexpect = 'PASS'\n", "check[0].plan: expected a plan"),
         ("[[check]]\nplan = 'plans/a.json'\nexpect = 'PASS'\ncolour = 1\n", "unknown key"),
         ("this is = = not toml", "not valid TOML"),
     ],
@@ -535,6 +535,63 @@ def test_paper_plans_for_real(capsys, tmp_path, quiet):
     plan, stored = load_plan(path), load_plan(STORED / path.name)
     assert plan.method == "nominal" and plan.settings["contact"] == "paper"
     assert plan.objective == pytest.approx(stored.objective, rel=2e-4)
+
+
+@pytest.mark.parametrize("command", ["verify", "report", "check", "compare"])
+def test_every_option_says_what_it_does(command):
+    """Each argument of these commands has its own help line (a new user reads what --seed
+    or --confidence mean from `--help`, not from the code). Catches: an option added bare, as
+    --seed, --confidence and compare's --samples were."""
+    (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    bare = [a.dest for a in sub.choices[command]._actions if not a.help]
+    assert bare == []
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_any_work(plan_dir, tmp_path, capsys):
+    """`--json` that is a directory or lies under a file, `compare --out` under a file: exit 2
+    naming the option and the path, before anything is verified (no table). Catches: the
+    error found only at the end of the run (what there was for --json: after every plan was
+    verified; for compare --out an internal error, exit 4)."""
+    from sdlcs_jax._cli._common import write_or_fail
+    from sdlcs_jax._report import write_document
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    plan = str(plan_dir / "a.json")
+    for target, message in [
+        (tmp_path, f"--json {tmp_path}: expected a file to write, got a directory"),
+        (a_file / "r.json", f"--json {a_file / 'r.json'}: cannot write under {a_file}"),
+    ]:
+        assert main(["verify", plan, "--samples", "100", "--json", str(target)]) == 2
+        out, err = capsys.readouterr()
+        assert out == "" and message in err, err
+    checks = _write_checks(tmp_path, '[[check]]\nplan = "plans/a.json"\nexpect = "FAIL"\n')
+    assert main(["check", str(checks), "--json", str(tmp_path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "--json" in err and "got a directory" in err
+    argv = ["compare", "cartpole_softwalls", "--plans", str(STORED), "--samples", "100"]
+    assert main([*argv, "--out", str(a_file / "out")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and f"--out {a_file / 'out'}: cannot make the directory" in err
+    # a write that fails late names the file asked for, not the writer's temporary file
+    with pytest.raises(UsageError, match=rf"^{re.escape(str(a_file / 'r.json'))}: cannot write"):
+        write_or_fail(write_document, a_file / "r.json", {})
+
+
+def test_compare_refuses_bad_plans_before_any_work(tmp_path, capsys):
+    """`--plans` that is not a directory, or holds a malformed plan under a name compare
+    reuses: exit 2 naming it, nothing planned or verified (no table). Catches: the missing
+    directory silently ignored (every method planned anew, minutes of SCIP: what there was),
+    a malformed stored plan found only after the plans before it were verified (exit 4)."""
+    argv = ["compare", "cartpole_softwalls", "--samples", "100", "--quiet"]
+    assert main([*argv, "--plans", str(tmp_path / "none")]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and "--plans: expected a directory of stored plans" in err
+    last = sorted(STORED.glob("cartpole_softwalls_*.json"))[-1].name  # read after the others
+    (tmp_path / last).write_text('{"format": "sdlcs-plan/1"}')
+    assert main([*argv, "--plans", str(tmp_path), "--out", str(tmp_path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and f"{tmp_path / last}: top level: missing field(s)" in err
 
 
 def test_compare_for_real(tmp_path, capsys):

@@ -258,10 +258,19 @@ def parser() -> argparse.ArgumentParser:
         Exit status 1 if any plan FAILS, else 3 if any is INCONCLUSIVE (raise --samples),
         else 0; 2 on unusable input.""",
     )
-    ve.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
+    ve.add_argument(
+        "paths", nargs="+", metavar="PLAN_OR_DIR", help="plan files, or directories of them"
+    )
     ve.add_argument("--samples", type=samples_arg, default=100_000, help="rollouts per plan (1e5)")
-    ve.add_argument("--seed", type=seed_arg, default=0)
-    ve.add_argument("--confidence", type=unit_arg, default=0.95)
+    ve.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=0,
+        help="random seed (default 0; each plan draws its own numbers from it and its content)",
+    )
+    ve.add_argument(
+        "--confidence", type=unit_arg, default=0.95, help="of the two-sided intervals (0.95)"
+    )
     ve.add_argument(
         "--events",
         choices=EVENTS,
@@ -338,10 +347,17 @@ def parser() -> argparse.ArgumentParser:
         or an earlier report. Needs matplotlib: pip install 'sdlcs_jax[report]'.
         Exit status 0 once written, FAILs included (gate CI with `sdlcs check`).""",
     )
-    rp.add_argument("paths", nargs="+", metavar="PLAN_OR_DIR")
+    rp.add_argument(
+        "paths", nargs="+", metavar="PLAN_OR_DIR", help="plan files, or directories of them"
+    )
     rp.add_argument("-o", "--output", required=True, metavar="DIR", help="report directory")
     rp.add_argument("--samples", type=samples_arg, default=100_000, help="rollouts per plan (1e5)")
-    rp.add_argument("--seed", type=seed_arg, default=0)
+    rp.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=0,
+        help="random seed (default 0; each plan draws its own numbers from it and its content)",
+    )
     rp.add_argument("--quiet", action="store_true", help="no progress bars, no summary line")
 
     ch = add(
@@ -401,16 +417,21 @@ def parser() -> argparse.ArgumentParser:
         """\
         Plan every method at the paper's settings (MIQPCC at the paper's Delta values, the
         nominal noise-free plan, ERM at beta = 1e3, 1e4, 1e5, CCC at Delta_z = 0.5), or
-        load them from --plans,
-        verify each with the same sample count and seed, on all constraints and on the
-        terminal set alone (as the paper judges its baselines), and write Markdown and
-        JSON tables.""",
+        load them from --plans (by the file names of `sdlcs paper-plans`; the missing ones
+        are planned, up to --time-limit seconds per MIQP: minutes in all), verify each
+        with the same sample count and seed, on all constraints and on the terminal set
+        alone (as the paper judges its baselines), and write Markdown and JSON tables.""",
     )
-    co.add_argument("system")
-    co.add_argument("--samples", type=samples_arg, default=100_000)
-    co.add_argument("--seed", type=seed_arg, default=0)
+    co.add_argument("system", help="benchmark name (see `sdlcs systems`)")
+    co.add_argument("--samples", type=samples_arg, default=100_000, help="rollouts per plan (1e5)")
+    co.add_argument(
+        "--seed",
+        type=seed_arg,
+        default=0,
+        help="random seed (default 0; each plan draws its own numbers from it and its content)",
+    )
     co.add_argument("--plans", default=None, help="directory of stored plans to reuse")
-    co.add_argument("--time-limit", type=seconds_arg, default=60.0, help="per MIQP solve [s]")
+    co.add_argument("--time-limit", type=seconds_arg, default=60.0, help="per MIQP solve [s] (60)")
     co.add_argument("--out", default=".", help="directory for <system>.md and <system>.json")
     co.add_argument(
         "--contact-model",

@@ -11,6 +11,7 @@ from ._common import (
     UsageError,
     fmt_p,
     load_all,
+    output_ready,
     progress_arg,
     table,
     write_or_fail,
@@ -43,10 +44,14 @@ def cmd_check(args) -> int:
         specs = read_checks(path)
     except ChecksFileError as exc:
         raise UsageError(str(exc)) from None
-    for spec in specs:
+    for i, spec in enumerate(specs):
         if not spec.plan.is_file():
-            raise UsageError(f"{path}: plan {spec.plan} does not exist")
+            raise UsageError(
+                f"{path}: check[{i}].plan: expected a plan file (relative to the checks "
+                f"file's folder), but {spec.plan} does not exist"
+            )
     plans = load_all([s.plan for s in specs])
+    output_ready(args.json_out, "--json")
     for i, (spec, plan) in enumerate(zip(specs, plans, strict=True)):
         if spec.delta is None and planned_delta(plan) is None:
             raise UsageError(
@@ -125,6 +130,18 @@ def cmd_compare(args) -> int:
             args.contact_model.validate(systems.get(args.system)[0].nc, "--contact-model")
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+    if args.plans is not None and not Path(args.plans).is_dir():
+        # not silently ignored: without its plans, compare plans every method anew (minutes)
+        raise UsageError(f"--plans: expected a directory of stored plans, got {args.plans}")
+    if args.plans is not None:  # its stored plans read before any work: a malformed one is 2
+        from ..paper import paper_settings, plan_filename
+
+        names = [plan_filename(args.system, *s) for s in paper_settings(args.system)]
+        load_all([p for p in (Path(args.plans) / n for n in names) if p.is_file()])
+    try:  # where the tables go, before any work (compare writes them at the end)
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: cannot make the directory: {exc.strerror}") from None
     md, _ = compare(
         args.system,
         samples=args.samples,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -141,7 +142,25 @@ def write_or_fail(write, *args) -> None:
     try:
         write(*args)
     except OSError as exc:
-        raise UsageError(f"cannot write: {exc}") from None
+        # name the file asked for, not the atomic writer's temporary one
+        target = next((a for a in args if isinstance(a, (str, os.PathLike))), None)
+        what = exc.strerror or str(exc)
+        raise UsageError(
+            f"cannot write: {what}" if target is None else f"{target}: cannot write: {what}"
+        ) from None
+
+
+def output_ready(path: str | os.PathLike | None, option: str) -> None:
+    """Refuse, before any work, an output file that cannot be written: a directory, or a path
+    under a file (the late write would fail after the whole run)."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UsageError(f"{option} {p}: expected a file to write, got a directory")
+    above = next((a for a in p.parents if a.exists()), Path("."))
+    if not above.is_dir():
+        raise UsageError(f"{option} {p}: cannot write under {above}: not a directory")
 
 
 def fmt_p(p: float) -> str:

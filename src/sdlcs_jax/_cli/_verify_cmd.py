@@ -14,6 +14,7 @@ from ._common import (
     collect_plans,
     fmt_p,
     load_all,
+    output_ready,
     progress_arg,
     table,
     write_or_fail,
@@ -108,6 +109,7 @@ def cmd_verify(args) -> int:
             f"--report: the HTML report shows the exact contact model; drop --report or "
             f"--contact-model {model.name}"
         )
+    output_ready(args.json_out, "--json")
     keep = report_ready(args.report, args.samples) if args.report else {}
     rows, records, reports = [], [], []
     settings = dict(

@@ -141,9 +141,10 @@ def jax_key_data(key):
     return tuple(np.asarray(jax.random.key_data(key)).ravel().tolist())
 
 
-# Same seed, same numbers: measured with jax 0.10.2 and checked with 0.5.3 (the range of
-# pyproject.toml). A change of the random numbers (a JAX default, the normal transform, the
-# key derivation) changes these counts.
+# Same seed, same numbers: measured with jax 0.10.2 and checked with 0.7.0 (the ends of
+# pyproject.toml's range; the dual entry was checked at both when it was added). A change of
+# the random numbers (a JAX default, the normal transform, the key derivation) changes these
+# counts.
 GOLDEN = {
     "cartpole_softwalls_miqpcc_lcp_d0.02.json": (20_000, (878, (0, 0, 9, 0, 0, 869))),
     "sliding_box_miqpcc_d0.1.json": (20_000, (150, (0, 0, 150, 0, 0))),

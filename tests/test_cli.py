@@ -537,6 +537,17 @@ def test_paper_plans_for_real(capsys, tmp_path, quiet):
     assert plan.objective == pytest.approx(stored.objective, rel=2e-4)
 
 
+@pytest.mark.parametrize(
+    "argv, prog", [(["systems", "extra"], "sdlcs systems"), (["--bogus"], "sdlcs")]
+)
+def test_an_unknown_argument_is_named_by_its_command(argv, prog, capsys):
+    """Catches: `sdlcs systems extra` reported by the top-level parser ("sdlcs: error", its
+    --help pointing to the list of commands instead of the command's own options)."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err == f"{prog}: error: unrecognized arguments: {argv[-1]} (see `{prog} --help`)\n"
+
+
 @pytest.mark.parametrize("command", ["verify", "report", "check", "compare"])
 def test_every_option_says_what_it_does(command):
     """Each argument of these commands has its own help line (a new user reads what --seed

@@ -32,7 +32,12 @@ def main(argv: list[str] | None = None) -> int:
     use_host_devices()  # one XLA device per core: verify shards its samples over them
     parser = _parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # reported by the command's own parser: its name and its --help
+            commands = _subparsers(parser)
+            (commands.get(getattr(args, "command", None)) or parser).error(
+                f"unrecognized arguments: {' '.join(extra)}"
+            )
     except SystemExit as exc:  # --help (0), or a usage error argparse has reported (2)
         return exc.code if isinstance(exc.code, int) else 2
     if args.version:
@@ -71,3 +76,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 # --- helpers -------------------------------------------------------------------------------
+
+
+def _subparsers(parser) -> dict:
+    """The command name -> its parser."""
+    import argparse
+
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return dict(action.choices)
+    return {}

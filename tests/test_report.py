@@ -198,6 +198,16 @@ def test_malformed_plan_writes_nothing(tmp_path, capsys):
     assert out_text == "" and sorted(tmp_path.iterdir()) == [bad]
 
 
+def test_a_report_under_a_file_is_refused_before_any_work(tmp_path, capsys):
+    """Catches: `--report FILE/sub` found only when the report is written, after every plan
+    was verified (what there was: "cannot write the report: File exists")."""
+    (tmp_path / "a_file").write_text("")
+    target = tmp_path / "a_file" / "sub"
+    assert main(["verify", str(PASSING), "--samples", "100", "--report", str(target)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and f"{target}: cannot be made under {tmp_path / 'a_file'}" in err
+
+
 def test_other_content_is_never_replaced_an_earlier_report_is(tmp_path, capsys):
     out = tmp_path / "r"
     out.mkdir()

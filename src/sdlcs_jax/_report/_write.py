@@ -60,11 +60,15 @@ def check_output_dir(out_dir: str | os.PathLike) -> Path:
     """`out_dir` as a Path, if a report may be written there (missing, empty, or a report).
 
     Raises:
-        ValueError: it is a file, or a folder with other content (never overwritten).
+        ValueError: it is a file, or under one, or a folder with other content (never
+            overwritten).
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out}: exists and is not a directory")
+    above = next((a for a in out.parents if a.exists()), None)
+    if above is not None and not above.is_dir():
+        raise ValueError(f"{out}: cannot be made under {above}, which is not a directory")
     if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
         raise ValueError(
             f"{out}: the directory has content and is not an sdlcs report ({MARKER} is "

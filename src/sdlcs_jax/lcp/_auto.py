@@ -137,6 +137,7 @@ class Auto(AbstractLCPSolver):
             tuple(solvers),
             tuple(shared),
             tuple(coupling) if any(c is not None for c in coupling) else None,
+            fused=self.bake,
         )
 
     def default(self, n: int) -> AbstractLCPSolver:

@@ -185,29 +185,37 @@ def baked_compute(
     index = jnp.where(finite, jnp.where(state["same"], first, nb + 1), nb + 2)
     # A gather from a constant table: XLA materialises the index once for all consumers.
     index = jnp.asarray(np.arange(nb + 3, dtype=np.int32))[index]
-    zero = jnp.zeros(batch, q.dtype)
-    z = [zero] * n
-    basic = [jnp.zeros(batch, bool)] * n
-    for c, cand in enumerate(baked.candidates):
-        pick = index == c
-        for i, val in enumerate(values[c]):
-            if val is not None:
-                z[i] = jnp.where(pick, val if cand.absdet == 1.0 else val / cand.absdet, z[i])
-            if cand.mask >> i & 1:
-                basic[i] = basic[i] | pick
+    # The result code by another: index nb is "nothing feasible", nb + 1 another F, nb + 2
+    # non-finite input (mypy reads eqx.Enumeration members as str, hence the ignores).
+    codes = jnp.asarray(
+        np.array(
+            [code(RESULTS.successful)] * nb  # type: ignore[arg-type]
+            + [baked.failed_code, code(RESULTS.wrong_structure), code(RESULTS.nonfinite_input)],  # type: ignore[arg-type]
+            dtype=np.int32,
+        )
+    )[index]
+    # One select per candidate that gives output i a value, then the clip at 0; the others
+    # (lam_i not basic, a structural zero, a failure) keep the start value. Non-finite input
+    # is NaN in lam and y, another failure lam = 0 and y = q (the general path's values).
     good = index < nb
+    nonfinite = index == nb + 2
+    lam_start = jnp.where(nonfinite, jnp.nan, 0.0)
     lam, y = [], []
     for i in range(n):
-        zi = jnp.maximum(z[i], 0.0)
-        lam.append(jnp.where(good, jnp.where(basic[i], zi, 0.0), jnp.where(finite, 0.0, jnp.nan)))
-        y.append(jnp.where(good, jnp.where(basic[i], 0.0, zi), jnp.where(finite, rows[i], jnp.nan)))
-    # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
-    ok_code = code(RESULTS.successful)  # type: ignore[arg-type]
-    wrong = code(RESULTS.wrong_structure)  # type: ignore[arg-type]
-    nonfinite = code(RESULTS.nonfinite_input)  # type: ignore[arg-type]
-    failed = jnp.where(index == nb + 1, wrong, nonfinite)
-    codes = jnp.where(good, ok_code, jnp.where(index == nb, baked.failed_code, failed))
-    codes = codes.astype(jnp.int32)
+        acc_lam: Array = lam_start
+        acc_y: Array = jnp.zeros(batch, q.dtype)
+        for c, cand in enumerate(baked.candidates):
+            val = values[c][i]
+            if val is None:
+                continue
+            val = val if cand.absdet == 1.0 else val / cand.absdet
+            if cand.mask >> i & 1:
+                acc_lam = jnp.where(index == c, val, acc_lam)
+            else:
+                acc_y = jnp.where(index == c, val, acc_y)
+        lam.append(jnp.maximum(acc_lam, 0.0))  # NaN stays NaN
+        fallback = jnp.where(nonfinite, jnp.nan, rows[i])
+        y.append(jnp.where(good, jnp.maximum(acc_y, 0.0), fallback))
     stats = dict(
         steps=jnp.full(batch, 2**n, jnp.int32), num_solutions=jnp.full(batch, -1, jnp.int32)
     )

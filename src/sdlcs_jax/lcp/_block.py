@@ -27,7 +27,7 @@ import numpy as np
 
 from .._types import Array, Float
 from ._solution import RESULTS, Solution, code, results_from_codes
-from ._solver import AbstractLCPSolver, batch_shape
+from ._solver import AbstractLCPSolver, batch_shape, materialise, opaque_one
 
 
 def triangular_blocks(pattern: np.ndarray) -> list[list[int]]:
@@ -88,7 +88,14 @@ class BlockTriangular(AbstractLCPSolver):
         coupling: optional, per block, the concrete coupling $F_{I_b, I_{<b}}$ (rows of
             Python floats) or None: baked in as constants (a zero term dropped, $\pm 1$ a
             sign; the same numbers), `Auto(bake=True)`'s choice for constant blocks. A
-            problem whose $F$ differs there gets `RESULTS.wrong_structure`.
+            problem whose $F$ differs there gets `RESULTS.wrong_structure`. An earlier
+            $\lambda_j$ whose every term in the block is zero still enters its first row as
+            $0 \cdot \lambda_j$, so that a non-finite $\lambda_j$ makes the block non-finite
+            (NaN), as without baking.
+        fused: materialise the earlier blocks' $\lambda$ once (`materialise`) before the
+            later blocks read them: inside a rollout XLA would otherwise recompute each
+            block's solve in every consumer of the solution. The same numbers (a division by
+            an exact 1); `Auto(bake=True)`'s choice.
 
     `num_solutions` is the product of the blocks' counts where every block before the last
     with a count has a unique solution (exact then), and -1 otherwise.
@@ -100,6 +107,7 @@ class BlockTriangular(AbstractLCPSolver):
     coupling: tuple[tuple[tuple[float, ...], ...] | None, ...] | None = eqx.field(
         static=True, default=None
     )
+    fused: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         flat = sorted(i for b in self.blocks for i in b)
@@ -136,7 +144,8 @@ class BlockTriangular(AbstractLCPSolver):
             states.append(solver.init(Fb))
             couplings.append(C)
             earlier = earlier + block
-        return dict(F=F, states=states, couplings=couplings, same=same)
+        one = opaque_one(F) if self.fused else None
+        return dict(F=F, states=states, couplings=couplings, same=same, one=one)
 
     def compute(self, state: Any, q: Float[Array, " n *batch"]) -> Solution:
         n = q.shape[0]
@@ -156,7 +165,9 @@ class BlockTriangular(AbstractLCPSolver):
                 acc = q[i]
                 C = state["couplings"][b]
                 for c, j in enumerate(earlier):
-                    if baked is None:
+                    if baked is not None and r == 0 and not any(row[c] for row in baked):
+                        acc = acc + 0.0 * lam[j]  # NaN propagates as without baking
+                    elif baked is None:
                         acc = acc + C[r, c] * lam[j]
                     elif baked[r][c] == 1.0:  # the same bits as the product, without it
                         acc = acc + lam[j]
@@ -166,8 +177,12 @@ class BlockTriangular(AbstractLCPSolver):
                         acc = acc + baked[r][c] * lam[j]
                 qb.append(acc)
             sol = solver.compute(state["states"][b], jnp.stack(qb))
+            last = b == len(self.blocks) - 1
             for r, i in enumerate(block):
-                lam[i] = sol.lam[r]
+                # later blocks read lam: computed once (y, read by the caller only, is not)
+                lam[i] = (
+                    sol.lam[r] if last or not self.fused else materialise(sol.lam[r], state["one"])
+                )
                 y[i] = sol.y[r]
             # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
             ok = codes == code(RESULTS.successful)  # type: ignore[arg-type]

@@ -82,3 +82,18 @@ def matvec(F: Float[Array, " n n *batch"], lam: Float[Array, " n *batch"]) -> li
             acc = acc + F[i, j] * lam[j]
         rows.append(acc)
     return rows
+
+
+def opaque_one(F: Float[Array, " n n *batch"]) -> Float[Array, "*batch"]:
+    """Exactly 1.0 per problem of F's batch, computed from F's entries so that XLA cannot fold
+    it to a constant where F varies per problem (the divisor of `materialise`)."""
+    s = F.sum(axis=(0, 1))
+    return jnp.where(jnp.isfinite(s), 1.0 + 0.0 * s, 1.0)
+
+
+def materialise(x: Float[Array, "*batch"], one: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
+    r"""`x` itself (`x / 1` is exact for every float, NaN and the sign of zero included), computed
+    once: XLA copies cheap elementwise producers into each of their consumers, but not a
+    division, which it counts as expensive. With `one` from `opaque_one` of a per-problem
+    $F$ the division survives compilation; with a constant $F$ XLA folds it away."""
+    return x / one

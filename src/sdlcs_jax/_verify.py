@@ -173,7 +173,7 @@ def verify(
         replay_dev=dev,
         replay_violates=replay_violates,
         seed=int(seed),
-        solver=type(spec.solver).__name__,
+        solver=spec.solver.description,  # e.g. BlockTriangular(Diagonal, ..., Enumeration(baked))
         devices=len(jax.devices()),
         wall_s=time.perf_counter() - t0,
         compile_s=runner.compile_s,

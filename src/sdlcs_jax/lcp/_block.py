@@ -122,6 +122,10 @@ class BlockTriangular(AbstractLCPSolver):
         return min(known) if known else None
 
     @property
+    def description(self) -> str:
+        return f"BlockTriangular({', '.join(s.description for s in self.solvers)})"
+
+    @property
     def counts_solutions(self) -> bool:
         return all(s.counts_solutions for s in self.solvers)
 

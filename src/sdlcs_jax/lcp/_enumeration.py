@@ -261,6 +261,10 @@ class Enumeration(AbstractLCPSolver):
     def counts_solutions(self) -> bool:
         return self.count
 
+    @property
+    def description(self) -> str:
+        return "Enumeration(baked)" if self.matrix is not None else "Enumeration"
+
     def _baked(self, n: int) -> Baked:
         assert self.matrix is not None
         if n != len(self.matrix):

@@ -46,6 +46,12 @@ class AbstractLCPSolver(eqx.Module):
         than -1, "cannot tell"."""
         return False
 
+    @property
+    def description(self) -> str:
+        """A short name for reports: the class name, with what it was configured to do where
+        that matters (`Enumeration(baked)`, a `BlockTriangular`'s blocks)."""
+        return type(self).__name__
+
     def chunk_size(self, n: int) -> int | None:
         """Lanes per chunk that `solve_lcp_batch` uses for problems of size `n` (None: one
         chunk)."""
@@ -92,8 +98,9 @@ def opaque_one(F: Float[Array, " n n *batch"]) -> Float[Array, "*batch"]:
 
 
 def materialise(x: Float[Array, "*batch"], one: Float[Array, "*batch"]) -> Float[Array, "*batch"]:
-    r"""`x` itself (`x / 1` is exact for every float, NaN and the sign of zero included), computed
-    once: XLA copies cheap elementwise producers into each of their consumers, but not a
-    division, which it counts as expensive. With `one` from `opaque_one` of a per-problem
+    r"""`x` itself, computed once: XLA copies cheap elementwise producers into each of their
+    consumers, but not a division, which it counts as expensive. `x / 1` is exact (NaN,
+    infinities and the sign of zero included; XLA's CPU code flushes subnormals to zero, here
+    as in the arithmetic that made `x`). With `one` from `opaque_one` of a per-problem
     $F$ the division survives compilation; with a constant $F$ XLA folds it away."""
     return x / one

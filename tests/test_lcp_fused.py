@@ -110,12 +110,12 @@ def test_nan_propagates_through_a_zero_baked_coupling():
     F0[0, 0] = 2.0  # an arm contact, varying per problem below
     F0[1, 1] = 3.0
     F0[2:, 2:] = box
-    F0[3, 1], F0[4, 1] = 1.0, -1.0  # the friction block reads lam_1, never lam_0
+    F0[3, 0], F0[4, 0] = 1.0, -1.0  # the friction block reads lam_0, never lam_1
     varying = np.zeros((5, 5), dtype=bool)
     varying[0, 0] = varying[1, 1] = True
     baked = lcp.Auto(bake=True).select(F0, varying=varying)
     assert baked.blocks == ((0,), (1,), (2, 3, 4)) and baked.coupling is not None
-    assert baked.coupling[2] == ((0.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+    assert baked.coupling[2] == ((0.0, 0.0), (1.0, 0.0), (-1.0, 0.0))
     plain = lcp.Auto().select(F0, varying=varying)
     B = 8
     F = np.repeat(F0[..., None], B, axis=-1)
@@ -123,7 +123,7 @@ def test_nan_propagates_through_a_zero_baked_coupling():
     rng = np.random.default_rng(3)
     q = rng.normal(size=(5, B))
     q[2] = 0.981
-    q[0, :3] = [np.nan, np.inf, -np.inf]  # lam_0 NaN (non-finite input of block 0)
+    q[1, :3] = [np.nan, np.inf, -np.inf]  # lam_1 NaN (non-finite input of block 1)
     got = lcp.solve_lcp_batch(jnp.asarray(F), jnp.asarray(q), baked)
     ref = lcp.solve_lcp_batch(jnp.asarray(F), jnp.asarray(q), plain)
     assert_same_solution(got, ref)
@@ -148,11 +148,12 @@ def test_materialise_is_exact_and_survives_compilation():
     solver = lcp.Auto(bake=True).select(dual_F(), varying=DUAL_VARYING)
     Fb, q = dual_problems(np.random.default_rng(2), 64)
 
-    def solve(F, q):
+    def solve(F, q):  # as in a rollout: init and compute in one compilation
         return solver.compute(solver.init(F), q).lam
 
     hlo = jax.jit(solve).lower(jnp.asarray(Fb), jnp.asarray(q)).compile().as_text()
-    assert hlo.count(" divide(") >= 2  # one per arm contact's lambda
+    # per arm contact: 1 / F_ii (Diagonal.init) and the materialised lambda
+    assert hlo.count(" divide(") == 4
 
 
 def test_report_names_the_baked_solver():

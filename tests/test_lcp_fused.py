@@ -152,8 +152,9 @@ def test_materialise_is_exact_and_survives_compilation():
         return solver.compute(solver.init(F), q).lam
 
     hlo = jax.jit(solve).lower(jnp.asarray(Fb), jnp.asarray(q)).compile().as_text()
-    # per arm contact: 1 / F_ii (Diagonal.init) and the materialised lambda
-    assert hlo.count(" divide(") == 4
+    # per arm contact 1 / F_ii (Diagonal.init) and its materialised lambda; the friction
+    # block's materialised basis index
+    assert hlo.count(" divide(") == 5
 
 
 def test_report_names_the_baked_solver():

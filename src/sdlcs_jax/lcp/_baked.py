@@ -22,10 +22,10 @@ random, degenerate and non-finite problems. A problem whose $F$ differs from the
 any entry gets `RESULTS.wrong_structure`.
 
 **Why it is faster in a rollout.** XLA copies elementwise producers into each consumer: the
-rollout consumes the solution in four places (the state update, the contact modes, the
-failure flag and its carry), so the feasibility tests would run four times. The index of
-the chosen basis is therefore read through a gather from a constant table, which XLA
-materialises once; the solution is then a few selects on that index.
+rollout consumes the solution in three places (the state update, the contact modes, the
+failure count), so the feasibility tests would run three times. The index of the chosen
+basis is therefore materialised once (`materialise`, a division by an exact 1); each output
+is then one select per candidate that gives it a value.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ import numpy as np
 
 from .._types import Array, Float
 from ._solution import RESULTS, Solution, code, results_from_codes
+from ._solver import materialise, opaque_one
 
 Matrix = tuple[tuple[float, ...], ...]
 
@@ -183,22 +184,21 @@ def baked_compute(
         feas = feasible[c]
         first = jnp.full(batch, c, jnp.int32) if feas is None else jnp.where(feas, c, first)
     index = jnp.where(finite, jnp.where(state["same"], first, nb + 1), nb + 2)
-    # A gather from a constant table: XLA materialises the index once for all consumers.
-    index = jnp.asarray(np.arange(nb + 3, dtype=np.int32))[index]
-    # The result code by another: index nb is "nothing feasible", nb + 1 another F, nb + 2
-    # non-finite input (mypy reads eqx.Enumeration members as str, hence the ignores).
-    codes = jnp.asarray(
-        np.array(
-            [code(RESULTS.successful)] * nb  # type: ignore[arg-type]
-            + [baked.failed_code, code(RESULTS.wrong_structure), code(RESULTS.nonfinite_input)],  # type: ignore[arg-type]
-            dtype=np.int32,
-        )
-    )[index]
+    # Materialised once for all consumers (`materialise`: a division by an exact 1 that XLA
+    # neither folds nor copies), as a float: exact for these small integers. (A gather from
+    # a constant table does the same, but its fusions run element by element, 1.13x slower.)
+    index = materialise(index.astype(q.dtype), opaque_one(qs[None, None]))
+    good = index < nb
+    nonfinite = index == nb + 2
+    # mypy reads eqx.Enumeration members as str (pyright: as items), hence the ignores
+    ok_code = code(RESULTS.successful)  # type: ignore[arg-type]
+    wrong = code(RESULTS.wrong_structure)  # type: ignore[arg-type]
+    nonfinite_code = code(RESULTS.nonfinite_input)  # type: ignore[arg-type]
+    failed = jnp.where(index == nb, baked.failed_code, jnp.where(nonfinite, nonfinite_code, wrong))
+    codes = jnp.where(good, ok_code, failed).astype(jnp.int32)
     # One select per candidate that gives output i a value, then the clip at 0; the others
     # (lam_i not basic, a structural zero, a failure) keep the start value. Non-finite input
     # is NaN in lam and y, another failure lam = 0 and y = q (the general path's values).
-    good = index < nb
-    nonfinite = index == nb + 2
     lam_start = jnp.where(nonfinite, jnp.nan, 0.0)
     lam, y = [], []
     for i in range(n):

@@ -112,7 +112,8 @@ def check_plans(base, new, samples: int) -> dict:
             for pkg in (base, new):
                 plan = pkg.load_plan(f)
                 rep = pkg.verify(plan, samples, seed=0, progress=False, rng=rng).to_dict()
-                reports.append({k: v for k, v in rep.items() if k not in CLOCKS})
+                # "solver": since 9afeca7 it names what was baked (the baseline's says less)
+                reports.append({k: v for k, v in rep.items() if k not in (*CLOCKS, "solver")})
             a, b = (json.dumps(r, sort_keys=True, default=np.asarray) for r in reports)
             out[f"{f.name}/{rng}"] = a == b
             print(f"{f.name:45s} {rng:10s} {'equal' if a == b else 'DIFFERENT'}", flush=True)

@@ -131,6 +131,9 @@ def solvers(F_shared: np.ndarray, F: np.ndarray) -> dict:
     if n > 2:  # the verifier's choice since stop 14: constant blocks baked (docs/lcp.md)
         baked = lcp.Auto(bake=True).select(F_shared, varying=varying)
         out[f"Auto(bake=True).select(varying) -> {type(baked).__name__}"] = baked
+        if isinstance(baked, lcp.BlockTriangular):  # stop 15: fused (materialise), and without
+            unfused = lcp.BlockTriangular(baked.blocks, baked.solvers, baked.shared, baked.coupling)
+            out["Auto(bake=True) with fused=False"] = unfused
         if F.ndim == 2:
             matrix = tuple(tuple(float(v) for v in row) for row in F_shared)
             out["Enumeration(matrix=F)"] = lcp.Enumeration(matrix=matrix)

@@ -288,6 +288,57 @@ def test_read_checks_names_the_field(tmp_path, body, message):
         read_checks(f)
 
 
+@pytest.mark.parametrize(
+    "entry, message",
+    [
+        ("max_samples = 0", "max_samples: expected an integer in [1, 1_000_000_000_000], got 0"),
+        ("max_samples = 1e5", "max_samples: expected an integer in [1, 1_000_000_000_000], got "),
+        ("seed = true", "seed: expected an integer in [0, 9_223_372_036_854_775_807], got true"),
+        ("seed = '3'", 'seed: expected an integer in [0, 9_223_372_036_854_775_807], got "3"'),
+        ("delta = 1.5", "delta: expected a number in (0, 1), got 1.5"),
+        ("confidence = 0", "confidence: expected a number in (0, 1), got 0"),
+        ("events = 'some'", "events: expected one of ('all', 'terminal'), got \"some\""),
+        ("rng = 'philox'", "rng: expected one of ('threefry', 'splitmix64', 'threefry_fast'), "),
+        ("note = 3", "note: expected a string, got 3"),
+        ("note = { a = 1 }", "note: expected a string, got a table"),
+    ],
+)
+def test_read_checks_names_the_value_given(tmp_path, entry, message):
+    """Each field's error names the file, the entry, the field, the expected form and the
+    value given, as TOML writes it (a string quoted, true). Catches: a message without the
+    value ("expected an integer in [1, 1e12]" for max_samples = 0: which entry holds what?),
+    a bound that is not the one enforced, or a string shown unquoted (seed "3" read as 3)."""
+    f = tmp_path / "c.toml"
+    f.write_text(
+        f'[[check]]\nplan = "p.json"\nexpect = "PASS"\n\n[[check]]\nplan = "p.json"\n'
+        f'expect = "PASS"\n{entry}\n'
+    )
+    with pytest.raises(ChecksFileError) as info:
+        read_checks(f)
+    assert str(info.value).startswith(f"{f}: check[1].{message}"), str(info.value)
+    if "1e5" in entry:
+        assert str(info.value).endswith("got 100000.0")
+    for plan, expect, shown in [("7", '"PASS"', "got 7"), ('"p.json"', '"MAYBE"', 'got "MAYBE"')]:
+        f.write_text(f"[[check]]\nplan = {plan}\nexpect = {expect}\n")
+        with pytest.raises(ChecksFileError, match=shown):
+            read_checks(f)
+
+
+def test_a_missing_checks_file_is_named(tmp_path, capsys):
+    """Catches: the OS's "[Errno 2] No such file or directory: ..." passed on (the path twice,
+    the errno), and a directory given as the checks file reported as a crash."""
+    missing = tmp_path / "nope.toml"
+    with pytest.raises(ChecksFileError) as info:
+        read_checks(missing)
+    assert str(info.value) == f"{missing}: no such file"
+    assert main(["check", str(missing)]) == 2
+    assert capsys.readouterr().err == f"sdlcs check: error: {missing}: no such file\n"
+    with pytest.raises(ChecksFileError) as info:
+        read_checks(tmp_path)
+    assert str(info.value).startswith(f"{tmp_path}: cannot read: ")
+    assert "Errno" not in str(info.value)
+
+
 def test_verify_exit_status_for_inconclusive(tmp_path, capsys):
     """`sdlcs verify`: 3 when a plan is INCONCLUSIVE and none FAILs; FAIL dominates."""
     d = _plans(tmp_path)

@@ -15,7 +15,7 @@ import pytest
 from helpers import MALFORMED_FILES
 
 from sdlcs_jax import load_plan, plan_from_inputs, save_plan, systems
-from sdlcs_jax._cli import UsageError, _parser, main
+from sdlcs_jax._cli import UsageError, _parser, _subparsers, main
 
 
 def _cartpole_plan(delta=0.5):
@@ -307,6 +307,103 @@ def test_plan_bad_option_exit_2_one_line(capsys, tmp_path, extra, option, messag
     assert not out.exists()
 
 
+def _no_work(monkeypatch):
+    """Planning or certifying fails the test: what is refused must be refused before."""
+    import sdlcs_jax._certify
+    import sdlcs_jax.paper
+    import sdlcs_jax.planners
+
+    def work(*args, **kwargs):
+        pytest.fail("planned although the command should have been refused first")
+
+    for module, name in [
+        (sdlcs_jax.planners, "make_plan"),
+        (sdlcs_jax._certify, "certify"),
+        (sdlcs_jax.paper, "write_paper_plans"),
+    ]:
+        monkeypatch.setattr(module, name, work)
+
+
+def test_plan_refuses_bad_input_before_any_work(monkeypatch, capsys, tmp_path):
+    """An unknown --solver (exit 2, the MIQP solvers named; it was "planning failed", exit 1),
+    --lambda-u of neither one value nor one per channel (it was a broadcasting message), an
+    -o that is a directory or lies under a file (it was found after the solve), with and
+    without --certify: one line, exit 2, nothing planned. Catches: a check removed or moved
+    after the solve (the patched planner fails the test)."""
+    _no_work(monkeypatch)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    out = tmp_path / "p.json"
+    base = ["plan", "cartpole_softwalls", "--delta", "0.5"]
+    solver = "argument --solver: solver 'NOPE' cannot solve a mixed-integer QP through cvxpy"
+    for extra, message in [
+        (["--solver", "NOPE", "-o", str(out)], solver),
+        (["--solver", "NOPE", "--certify", "-o", str(out)], solver),
+        (["--method", "nominal", "--solver", "NOPE", "-o", str(out)], solver),
+        (
+            ["--lambda-u", "1", "2", "3", "4", "-o", str(out)],
+            "argument --lambda-u: expected one value, or 2 (one per contact channel of "
+            "cartpole_softwalls), got 4",
+        ),
+        (["-o", str(tmp_path)], f"-o {tmp_path}: expected a file to write, got a directory"),
+        (
+            ["-o", str(a_file / "p.json")],
+            f"-o {a_file / 'p.json'}: cannot write under {a_file}: not a directory",
+        ),
+        (["--certify", "-o", str(a_file / "p.json")], f"-o {a_file / 'p.json'}: cannot write"),
+    ]:
+        assert main([*base, *extra]) == 2, extra
+        captured = capsys.readouterr()
+        assert captured.out == "" and captured.err.count("\n") == 1, captured.err
+        assert captured.err.startswith(f"sdlcs plan: error: {message}"), captured.err
+        if "--solver" in extra:  # the choices are named
+            assert "use one of SCIP" in captured.err and "GUROBI via pip install" in captured.err
+    assert not out.exists()
+
+
+def test_plan_checks_pass_what_is_valid(monkeypatch, tmp_path):
+    """The same checks let valid input through to the planner: --solver in any case, one
+    --lambda-u or one per channel, --solver ignored by erm (IPOPT). Catches: a check that
+    refuses every --solver or every --lambda-u list."""
+    import sdlcs_jax.planners
+
+    seen = []
+
+    def record(system, task, method, **options):
+        seen.append((method, options.get("solver"), np.asarray(task.lambda_u).tolist()))
+        raise ValueError("recorded")
+
+    monkeypatch.setattr(sdlcs_jax.planners, "make_plan", record)
+    base = ["plan", "cartpole_softwalls", "--delta", "0.5", "-o", str(tmp_path / "p.json")]
+    for extra in [
+        ["--solver", "scip", "--lambda-u", "5", "6"],
+        ["--lambda-u", "7"],
+        ["--method", "erm", "--solver", "NOPE"],
+    ]:
+        assert main([*base, *extra]) == 2
+    assert seen == [
+        ("miqpcc", "scip", [5.0, 6.0]),
+        ("miqpcc", "SCIP", [7.0, 7.0]),
+        ("erm", "NOPE", [10.0, 10.0]),
+    ]
+
+
+def test_paper_plans_out_is_refused_before_any_work(monkeypatch, capsys, tmp_path):
+    """paper-plans --out under a file: exit 2 naming it, nothing planned. Catches: the
+    directory found only when the first plan is written (after its solve)."""
+    _no_work(monkeypatch)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    for target in (a_file, a_file / "plans"):
+        argv = ["paper-plans", "--out", str(target), "--systems", "cartpole_softwalls"]
+        assert main([*argv, "--quiet"]) == 2
+        captured = capsys.readouterr()
+        assert captured.out == "", captured.out
+        assert captured.err.startswith(
+            f"sdlcs paper-plans: error: --out {target}: cannot make the directory: "
+        ), captured.err
+
+
 def test_plan_infeasible_exit_1_with_the_diagnosis(capsys, tmp_path):
     """The paper's lambda_u = M = 100 makes the cartpole infeasible (Lemma 1, README): exit
     status 1, the pre-check's diagnosis on stderr, no file.
@@ -548,11 +645,15 @@ def test_an_unknown_argument_is_named_by_its_command(argv, prog, capsys):
     assert err == f"{prog}: error: unrecognized arguments: {argv[-1]} (see `{prog} --help`)\n"
 
 
-@pytest.mark.parametrize("command", ["verify", "report", "check", "compare"])
+@pytest.mark.parametrize(
+    "command", ["plan", "verify", "report", "check", "compare", "systems", "paper-plans"]
+)
 def test_every_option_says_what_it_does(command):
-    """Each argument of these commands has its own help line (a new user reads what --seed
+    """Each argument of every command has its own help line (a new user reads what --seed
     or --confidence mean from `--help`, not from the code). Catches: an option added bare, as
-    --seed, --confidence and compare's --samples were."""
+    --seed, --confidence and compare's --samples were, and plan's --method, --sigma-y,
+    --certificate-seed, --certificate-method and paper-plans' --systems."""
+    assert command in _subparsers(_parser())  # every command is listed here
     (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
     bare = [a.dest for a in sub.choices[command]._actions if not a.help]
     assert bare == []

@@ -30,6 +30,7 @@ $\alpha^2$ when two plans sit at their bound); Bonferroni is what this structure
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -105,8 +106,10 @@ def read_checks(path: str | Path) -> list[CheckSpec]:
     path = Path(path)
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ChecksFileError(f"{path}: no such file") from None
     except OSError as exc:
-        raise ChecksFileError(f"{path}: cannot read: {exc}") from None
+        raise ChecksFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ChecksFileError(f"{path}: not valid TOML: {exc}") from None
     extra = set(data) - {"check"}
@@ -129,23 +132,31 @@ def _spec(path: Path, i: int, c: dict) -> CheckSpec:
         if key not in c:
             raise ChecksFileError(f"{where}: missing key {key!r}")
     if not isinstance(c["plan"], str) or not c["plan"]:
-        raise ChecksFileError(f"{where}.plan: expected a path relative to {path.name}")
+        raise ChecksFileError(
+            f"{where}.plan: expected a path relative to {path.name}, got {_shown(c['plan'])}"
+        )
     if c["expect"] not in VERDICTS:
-        raise ChecksFileError(f"{where}.expect: expected PASS, FAIL or INCONCLUSIVE")
+        raise ChecksFileError(
+            f"{where}.expect: expected PASS, FAIL or INCONCLUSIVE, got {_shown(c['expect'])}"
+        )
     for key, lo, hi in (("max_samples", 1, MAX_SAMPLES), ("seed", 0, MAX_SEED)):
         value = c.get(key, lo)
         if not isinstance(value, int) or isinstance(value, bool) or not lo <= value <= hi:
-            raise ChecksFileError(f"{where}.{key}: expected an integer in [{lo}, {hi}]")
+            raise ChecksFileError(
+                f"{where}.{key}: expected an integer in [{lo}, {hi:_}], got {_shown(value)}"
+            )
     for key in ("delta", "confidence"):
         v = c.get(key, 0.5)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 < v < 1:
-            raise ChecksFileError(f"{where}.{key}: expected a number in (0, 1)")
+            raise ChecksFileError(f"{where}.{key}: expected a number in (0, 1), got {_shown(v)}")
     if c.get("events", "all") not in EVENTS:
-        raise ChecksFileError(f"{where}.events: expected one of {EVENTS}")
+        raise ChecksFileError(
+            f"{where}.events: expected one of {EVENTS}, got {_shown(c['events'])}"
+        )
     if "rng" in c and c["rng"] not in RNGS:
-        raise ChecksFileError(f"{where}.rng: expected one of {RNGS}")
+        raise ChecksFileError(f"{where}.rng: expected one of {RNGS}, got {_shown(c['rng'])}")
     if not isinstance(c.get("note", ""), str):
-        raise ChecksFileError(f"{where}.note: expected a string")
+        raise ChecksFileError(f"{where}.note: expected a string, got {_shown(c['note'])}")
     return CheckSpec(
         plan=path.parent / c["plan"],
         expect=c["expect"],
@@ -157,6 +168,19 @@ def _spec(path: Path, i: int, c: dict) -> CheckSpec:
         note=c.get("note", ""),
         rng=c.get("rng"),
     )
+
+
+def _shown(value: object) -> str:
+    """A value of a checks file as TOML writes it (a string quoted, true/false), cut short."""
+    if isinstance(value, bool):
+        text = "true" if value else "false"
+    elif isinstance(value, str):
+        text = json.dumps(value)
+    elif isinstance(value, dict):
+        text = "a table"
+    else:
+        text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def corrected_confidence(confidence: float, entries: int, familywise: Familywise) -> float:

@@ -113,7 +113,12 @@ def parser() -> argparse.ArgumentParser:
     )
     pl.add_argument("system", help="benchmark name (see `sdlcs systems`)")
     pl.add_argument("--delta", type=delta_arg, required=True, help="joint violation probability")
-    pl.add_argument("--method", default="miqpcc", choices=METHODS)
+    pl.add_argument(
+        "--method",
+        default="miqpcc",
+        choices=METHODS,
+        help="planning method: miqpcc (the paper's, default), nominal, erm or ccc (see above)",
+    )
     pl.add_argument("--solver", default="SCIP", help="cvxpy MIQP solver (default SCIP)")
     pl.add_argument(
         "--time-limit",
@@ -131,7 +136,15 @@ def parser() -> argparse.ArgumentParser:
         default=0.5,
         help="CCC risk Delta_z (ccc; in [0.5, 1): below 0.5 no contact is possible)",
     )
-    pl.add_argument("--sigma-y", choices=SIGMA_Y_MODES, default=None)
+    pl.add_argument(
+        "--sigma-y",
+        choices=SIGMA_Y_MODES,
+        default=None,
+        help="the covariance of the contact residual y the planner takes: paper (default: "
+        "C lambda and F lambda random at the worst case lambda_u, plus V), parametric (every "
+        "uncertain parameter's effect on y, plus V) or full (parametric plus D Sigma_x D^T); "
+        "docs/planner.md",
+    )
     pl.add_argument(
         "--contact",
         choices=CONTACT_FORMS,
@@ -230,9 +243,20 @@ def parser() -> argparse.ArgumentParser:
     cg.add_argument(
         "--certificate-samples", type=samples_arg, default=100_000, help="certificate rollouts"
     )
-    cg.add_argument("--certificate-seed", type=seed_arg, default=1_000_003)
     cg.add_argument(
-        "--certificate-method", choices=("clopper_pearson", "sequential"), default="clopper_pearson"
+        "--certificate-seed",
+        type=seed_arg,
+        default=1_000_003,
+        help="seed of the certificate's fresh samples (default 1000003); must not be a "
+        "calibration seed (--calibration-seed + j for each re-plan j)",
+    )
+    cg.add_argument(
+        "--certificate-method",
+        choices=("clopper_pearson", "sequential"),
+        default="clopper_pearson",
+        help="clopper_pearson (default: the exact interval on all --certificate-samples) or "
+        "sequential (the anytime-valid test of `sdlcs check`, stopping once decided; "
+        "--certificate-samples is its budget)",
     )
     cg.add_argument(
         "--certify-iterations", type=horizon_arg, default=6, help="most re-plans of the loop (6)"
@@ -455,7 +479,13 @@ def parser() -> argparse.ArgumentParser:
         nominal plan; _lcp: contact="lcp"). This is how verify/plans is made.""",
     )
     pp.add_argument("--out", default="verify/plans", help="directory (default verify/plans)")
-    pp.add_argument("--systems", nargs="+", default=None, metavar="SYSTEM")
+    pp.add_argument(
+        "--systems",
+        nargs="+",
+        default=None,
+        metavar="SYSTEM",
+        help="benchmarks to plan (default all three; see `sdlcs systems`)",
+    )
     pp.add_argument(
         "--methods",
         nargs="+",

@@ -5,8 +5,9 @@ from __future__ import annotations
 import math
 import sys
 import time
+from pathlib import Path
 
-from ._common import EXIT_FAIL, UsageError, fmt_p, write_or_fail
+from ._common import EXIT_FAIL, UsageError, fmt_p, output_ready, write_or_fail
 
 
 def _task_options(args) -> dict:
@@ -31,11 +32,14 @@ def cmd_plan(args) -> int:
 
     if args.system not in systems.names():
         raise UsageError(f"unknown system {args.system!r}; expected one of {systems.names()}")
+    output_ready(args.output, "-o")  # before any work: the plan is written after the solve
+    _check_lambda_u(args, systems.benchmark(args.system))
     try:
         system, task = systems.get(args.system, args.delta, **_task_options(args))
     except (ValueError, TypeError) as exc:
         raise UsageError(str(exc)) from None
     feedback_forces = _feedback_forces(args)
+    _check_solver(args)
     if args.certify:
         return _certify_plan(args, system, task)
     try:
@@ -88,6 +92,32 @@ def _formulation(args) -> dict:
     if args.mode_counts:
         options["mode_counts"] = True
     return options
+
+
+def _check_lambda_u(args, benchmark) -> None:
+    """`--lambda-u`: one value, or one per contact channel of the system."""
+    if args.lambda_u is None or len(args.lambda_u) == 1:
+        return
+    nc = benchmark.system().nc
+    if len(args.lambda_u) != nc:
+        raise UsageError(
+            f"argument --lambda-u: expected one value, or {nc} (one per contact channel of "
+            f"{args.system}), got {len(args.lambda_u)}"
+        )
+
+
+def _check_solver(args) -> None:
+    """`--solver`, where the method takes it (miqpcc, nominal): a cvxpy MIQP solver that is
+    installed, refused before any work (it was "planning failed", exit 1, after the set-up)."""
+    from .._errors import SolverMissingError
+    from ..planners.miqp import check_solver
+
+    if args.method not in ("miqpcc", "nominal"):
+        return  # erm and ccc ignore it (IPOPT through CasADi)
+    try:
+        check_solver(args.solver)
+    except SolverMissingError as exc:
+        raise UsageError(f"argument --solver: {exc}") from None
 
 
 def _feedback_forces(args) -> dict:
@@ -212,6 +242,10 @@ def cmd_paper_plans(args) -> int:
     for name in args.systems or ():
         if name not in systems.names():
             raise UsageError(f"unknown system {name!r}; expected one of {systems.names()}")
+    try:  # where the plans go, before any work (each is written after its solve)
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: cannot make the directory: {exc.strerror}") from None
     write_paper_plans(
         args.out,
         args.systems,

@@ -744,6 +744,50 @@ def test_console_script():
     assert listed == list(systems.names())
 
 
+@pytest.mark.parametrize("unbuffered", ["1", ""], ids=["unbuffered", "buffered"])
+def test_closed_stdout_exits_as_sigpipe(unbuffered):
+    """`sdlcs systems | head -1`: no message, status 141 (128 + SIGPIPE), as a process killed
+    by SIGPIPE; unbuffered, the command's own print meets the closed pipe, buffered, the flush
+    at the end. The reader closes before the first line: a reader that closes after one line
+    races the writer (the whole output can be in the pipe before it closes: status 0).
+
+    Catches: the BrokenPipeError catch removed (internal error, status 4; or a traceback at
+    exit, status 1 or 120), or the flush left to the interpreter (status 120, a message)."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # every write to write_end now fails with EPIPE
+    env = {**os.environ, "PYTHONUNBUFFERED": unbuffered}
+    try:
+        proc = subprocess.run(
+            [str(_sdlcs()), "systems"], stdout=write_end, stderr=subprocess.PIPE, text=True, env=env
+        )
+    finally:
+        os.close(write_end)
+    assert (proc.returncode, proc.stderr) == (141, "")
+
+
+def test_solver_help_lists_the_miqp_solvers_without_cvxpy(capsys):
+    """`plan --help` names every MIQP solver, from `_options.MIQP_SOLVER_NAMES`, which equals
+    the planner's `MIQP_SOLVERS` (same names, same order), and imports no cvxpy (a fresh
+    interpreter: this one has it already). Catches: a solver added to the planner only, a
+    --solver help without the names, or the names read from MIQP_SOLVERS at --help time."""
+    from sdlcs_jax._options import MIQP_SOLVER_NAMES
+    from sdlcs_jax.planners.miqp import MIQP_SOLVERS
+
+    assert MIQP_SOLVER_NAMES == tuple(MIQP_SOLVERS)
+    assert main(["plan", "--help"]) == 0
+    text = " ".join(capsys.readouterr().out.split())
+    shown = re.search(
+        r"--solver NAME cvxpy MIQP solver for miqpcc and nominal: ([A-Z, ]+) \(", text
+    )
+    assert shown, text[:300]
+    assert shown.group(1).split(", ") == list(MIQP_SOLVERS)
+    code = "import sys; from sdlcs_jax._cli import main; main(['plan', '--help']); "
+    code += "print(sorted(m for m in sys.modules if m.split('.')[0] == 'cvxpy'), file=sys.stderr)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (proc.returncode, proc.stderr) == (0, "[]\n"), proc.stderr[:300]
+    assert "--solver NAME" in proc.stdout
+
+
 def test_version(capsys):
     assert main(["--version"]) == 0
     assert capsys.readouterr().out == f"sdlcs {version('sdlcs_jax')}\n"

@@ -58,6 +58,12 @@ RaceRun = Literal[
 ]
 RACE_RUNS: tuple[RaceRun, ...] = get_args(RaceRun)
 
+#: The cvxpy solvers that take a mixed-integer QP (`sdlcs plan --solver`, any case), in the
+#: order of `planners.miqp.MIQP_SOLVERS`, which also names their pip packages: spelled out here
+#: so that `--help` lists them without importing cvxpy (tests/test_cli.py keeps the two equal).
+MIQPSolver = Literal["SCIP", "GUROBI", "CPLEX", "XPRESS", "MOSEK", "COPT"]
+MIQP_SOLVER_NAMES: tuple[MIQPSolver, ...] = get_args(MIQPSolver)
+
 #: The MIQP's formulation of the contact modes: "big_m" (the paper's big-M rows, the default)
 #: or "hull" (the big-M rows plus each step's convex hull of its modes with the perspective of
 #: the cost, a tighter relaxation with the same optimum; `planners/miqp/_hull.py`).

@@ -5,11 +5,20 @@ One module per command family; `_common` holds what they share, `_arguments` the
 
 from __future__ import annotations
 
+import os
 import sys
 
 from ._arguments import parser as _parser  # (also the tests' route to --help)
 from ._check_cmd import cmd_check, cmd_compare
-from ._common import EXIT_CRASH, EXIT_FAIL, EXIT_OK, EXIT_UNDECIDED, EXIT_USAGE, UsageError
+from ._common import (
+    EXIT_CRASH,
+    EXIT_FAIL,
+    EXIT_OK,
+    EXIT_PIPE,
+    EXIT_UNDECIDED,
+    EXIT_USAGE,
+    UsageError,
+)
 from ._common import table as _table  # noqa: F401  (the tests import it from here)
 from ._plan_cmd import cmd_paper_plans, cmd_plan, cmd_systems
 from ._verify_cmd import cmd_report, cmd_verify
@@ -18,6 +27,7 @@ __all__ = [
     "EXIT_CRASH",
     "EXIT_FAIL",
     "EXIT_OK",
+    "EXIT_PIPE",
     "EXIT_UNDECIDED",
     "EXIT_USAGE",
     "UsageError",
@@ -26,7 +36,20 @@ __all__ = [
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+    """Entry point; returns the exit status (141 where stdout closed early, see `EXIT_PIPE`)."""
+    try:
+        status = _main(argv)
+        sys.stdout.flush()  # here, not in the interpreter's final flush, which cannot be caught
+        return status
+    except BrokenPipeError:  # stdout closed early (`sdlcs systems | head -1`): no message
+        # Python's recipe (library/signal, "Note on SIGPIPE"): what is left in the buffer goes
+        # to devnull, so that the flush at exit does not raise again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_PIPE
+
+
+def _main(argv: list[str] | None) -> int:
     from .._devices import use_host_devices
 
     use_host_devices()  # one XLA device per core: verify shards its samples over them
@@ -58,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
             "systems": cmd_systems,
             "paper-plans": cmd_paper_plans,
         }[args.command](args)
+    except BrokenPipeError:
+        raise  # not a crash: main ends as a process killed by SIGPIPE would
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

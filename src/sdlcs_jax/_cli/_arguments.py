@@ -14,6 +14,7 @@ from .._options import (
     FIRST_POINTS,
     FORMULATIONS,
     METHODS,
+    MIQP_SOLVER_NAMES,
     REPLANS,
     RNGS,
     SIGMA_X_MODES,
@@ -72,7 +73,8 @@ expected one (check), or planning failed (plan); 2 unusable input (a malformed p
 file, an unknown system, a bad option); 3 undecided: a plan is INCONCLUSIVE (verify) or a check
 spent its budget without deciding where a decision was expected (check), and nothing failed;
 4 an internal error (a crash: never a verdict's status; one line on stderr, the traceback
-with --verbose, which every command takes).
+with --verbose, which every command takes); 141 stdout closed before all was written
+(`sdlcs systems | head -1`): no message, the status of a process killed by SIGPIPE.
 """
 
 
@@ -119,7 +121,14 @@ def parser() -> argparse.ArgumentParser:
         choices=METHODS,
         help="planning method: miqpcc (the paper's, default), nominal, erm or ccc (see above)",
     )
-    pl.add_argument("--solver", default="SCIP", help="cvxpy MIQP solver (default SCIP)")
+    pl.add_argument(
+        "--solver",
+        default="SCIP",
+        metavar="NAME",
+        help=f"cvxpy MIQP solver for miqpcc and nominal: {', '.join(MIQP_SOLVER_NAMES)} (any "
+        "case; default SCIP; another must be installed: its error names the pip package); erm "
+        "and ccc use IPOPT",
+    )
     pl.add_argument(
         "--time-limit",
         type=time_limit_arg,

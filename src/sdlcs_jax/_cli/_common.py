@@ -17,6 +17,9 @@ EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_UNDECIDED = 0, 1, 2, 3
 
 #: An unexpected exception (a bug or an environment failure): never a verdict's status.
 EXIT_CRASH = 4
+#: stdout closed before the command wrote all of it (`sdlcs systems | head -1`): the status of
+#: a process killed by SIGPIPE, 128 + 13, as a shell reports it; no message
+EXIT_PIPE = 141
 
 
 class UsageError(Exception):

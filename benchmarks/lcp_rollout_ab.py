@@ -11,7 +11,8 @@ the same blocks (the solver change must not move a count).
 
 `--check-plans N` instead verifies every stored plan in verify/plans with both trees (N
 samples, seed 0, both generators) and compares the whole report but its clocks (counts,
-per-constraint and per-step rates, mode agreement, replay): they must be equal.
+per-constraint and per-step rates, mode agreement, replay): they must be equal (written to
+benchmarks/results/lcp_rollout_ab_plans.json, or `--out`).
 
 Reported: median rollouts per wall second and per CPU second of the process, and their
 ratios to the baseline's threefry (today's default) and to the baseline with the same
@@ -143,7 +144,8 @@ def main() -> None:
     if args.check_plans:
         with tempfile.TemporaryDirectory(prefix="lcp_rollout_ab-") as tmp:
             same = check_plans(baseline_package(args.baseline, Path(tmp)), sj, args.check_plans)
-        out = ROOT / "benchmarks" / "results" / "lcp_rollout_ab_plans.json"
+        default = ROOT / "benchmarks" / "results" / "lcp_rollout_ab_plans.json"
+        out = Path(args.out) if args.out else default
         record = {"baseline_commit": args.baseline, "samples": args.check_plans, "equal": same}
         out.write_text(json.dumps(record, indent=1) + "\n")
         print(f"{sum(same.values())} of {len(same)} equal; wrote {out}")

@@ -28,6 +28,7 @@ from collections.abc import Callable, Mapping
 from functools import partial
 from typing import Any, NamedTuple
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -73,6 +74,7 @@ class RolloutSpec:
     acting: np.ndarray  # (nc,) bool: channels whose force enters the dynamics (C's column)
     contact: AbstractContactModel = dataclasses.field(default_factory=Exact)  # `sdlcs_jax.contact`
     rng: str = "threefry"  # the random-number generator (`_options.RNGS`, `_draw`)
+    unroll: int = 1  # steps per scan iteration of the counting rollout (`scan_unroll`)
 
     @property
     def normals_per_sample(self) -> int:
@@ -180,7 +182,19 @@ def make_spec(
         contact=contact,
         acting=acting_channels(const["C"], varying["C"]),
         rng=rng,
+        unroll=scan_unroll(solver),
     )
+
+
+def scan_unroll(solver: lcp.AbstractLCPSolver) -> int:
+    """Steps per iteration of the counting rollout's `lax.scan`: 2 for a block-triangular
+    solve (the dual manipulators: 1.3-1.4x rollouts/s with its solution behind an
+    `optimization_barrier`, benchmarks/results/rollout_step_ab.json), else 1 (the cartpole's
+    and the sliding box's steps measured 0.8-0.9x with 2). Unrolling changes which operations
+    XLA fuses, never what a step computes: the counts and the final states are bit-identical
+    (measured on every stored plan); the recording rollout (`record_block`, the replay) keeps
+    one step per iteration, so its recorded states keep their bits too."""
+    return 2 if isinstance(solver, lcp.BlockTriangular) else 1
 
 
 def acting_channels(C0: np.ndarray, varying: tuple) -> np.ndarray:
@@ -336,6 +350,7 @@ class Counts(NamedTuple):
 def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     """Roll out one block of samples; returns `Counts` (and the trajectories when `record`)."""
     lanes = BLOCK
+    unroll = 1 if record else spec.unroll  # the recorded states keep one step per iteration
     theta_n, e0, w_n, v_n = _draw(spec, key, block)
     ones = jnp.ones((lanes,), dtype=jnp.float64)
     params = {
@@ -393,6 +408,8 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         if spec.Lv.shape[1]:
             q = [_add(a, b) for a, b in zip(q, _dense_const(spec.Lv, list(vk)), strict=True)]
         sol = spec.contact.compute(spec.solver, lcp_state, jnp.stack(q))  # y: the gap
+        if unroll > 1:  # computed once, read by each consumer (not copied into the next step)
+            sol = _materialised(sol)
         lam = [sol.lam[i] for i in range(spec.nc)]
         Ax = _matvec(spec, mats, "A", xk)
         Bu = _matvec(spec, mats, "B", [uk[j] for j in range(spec.nu)]) if spec.nu else []
@@ -426,7 +443,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         jnp.zeros((), dtype=jnp.int32),
     )
     xs = (u, w_n, v_n, active[:-1], z) + ((dyn["K"], dyn["xbar"]) if feedback else ())
-    (xN, any_l, n_failed, agree, multi), outs = lax.scan(step, init, xs)
+    (xN, any_l, n_failed, agree, multi), outs = lax.scan(step, init, xs, unroll=unroll)
     failed = n_failed > 0
     if feedback:  # the saturation flags (N, nu, S) sit after the first two outputs
         sat_flags, outs = outs[2], outs[:2] + outs[3:]
@@ -463,6 +480,14 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         return counts
     X = jnp.concatenate([outs[2], jnp.stack(xN)[None]], axis=0)  # (N+1, nx, S)
     return counts, (X, outs[3], outs[4], joint)
+
+
+def _materialised(sol):
+    """`sol` with its lam, y and result codes computed once into memory (an
+    `optimization_barrier`): XLA would otherwise copy the solve into each of their consumers
+    (the state update, the contact modes, the failure count), across the unrolled steps too."""
+    lam, y, codes = lax.optimization_barrier((sol.lam, sol.y, sol.result._value))
+    return eqx.tree_at(lambda s: (s.lam, s.y, s.result._value), sol, (lam, y, codes))
 
 
 def _event_any(spec, bad):

@@ -23,10 +23,7 @@ exact); otherwise every entry is used per sample.
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Callable, Mapping
 from functools import partial
-from typing import Any, NamedTuple
 
 import equinox as eqx
 import jax
@@ -37,229 +34,24 @@ from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
 from . import lcp
-from ._lcs import LCS, LCS_FIELDS, SDLCS, contact_modes, psd_factor
+from ._counts import Counts as Counts
+from ._lcs import contact_modes
 from ._normal import normal, normal_fast, splitmix64_normal, splitmix64_seed
-from ._options import EVENTS, RNGS, check_choice
+from ._rollout_algebra import add as _add
+from ._rollout_algebra import dense_const as _dense_const
+from ._rollout_algebra import lcp_matrix as _lcp_matrix
+from ._rollout_algebra import matvec as _matvec
+from ._rollout_algebra import vector as _vector
+from ._rollout_spec import RolloutSpec as RolloutSpec
+from ._rollout_spec import acting_channels as acting_channels
+from ._rollout_spec import make_spec as make_spec
+from ._rollout_spec import nominal_spec as nominal_spec
+from ._rollout_spec import scan_unroll as scan_unroll
+from ._rollout_spec import select_solver as select_solver
 from ._task import Task
-from ._types import Array
-from .contact import AbstractContactModel, Exact
 
 #: Samples per random-number block (part of the meaning of a seed; do not change lightly).
 BLOCK = 1024
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class RolloutSpec:
-    """Everything static about one (system, task, plan-modes) triple, ready to trace."""
-
-    nx: int
-    nu: int
-    nc: int
-    horizon: int
-    const: dict[str, np.ndarray]  # field -> nominal matrix
-    varying: dict[str, tuple[tuple[int, ...], ...]]  # field -> entries that vary per sample
-    model: Callable[[Mapping[str, Any]], LCS]
-    unc_names: tuple
-    unc_mean: np.ndarray
-    unc_std: np.ndarray
-    L0: np.ndarray  # (nx, r0)
-    Lw: np.ndarray  # (nx, rw)
-    Lv: np.ndarray  # (nc, rv)
-    G: np.ndarray  # (L, nx)
-    active: np.ndarray  # (L, N+1) bool
-    events: np.ndarray  # (L,) bool: which constraints count towards a violation
-    terminal: np.ndarray  # (L,) bool: the terminal set's constraints (events="terminal")
-    epsilon: float
-    solver: lcp.AbstractLCPSolver
-    acting: np.ndarray  # (nc,) bool: channels whose force enters the dynamics (C's column)
-    contact: AbstractContactModel = dataclasses.field(default_factory=Exact)  # `sdlcs_jax.contact`
-    rng: str = "threefry"  # the random-number generator (`_options.RNGS`, `_draw`)
-    unroll: int = 1  # steps per scan iteration of the counting rollout (`scan_unroll`)
-
-    @property
-    def normals_per_sample(self) -> int:
-        r0, rw, rv = self.L0.shape[1], self.Lw.shape[1], self.Lv.shape[1]
-        return len(self.unc_names) + r0 + self.horizon * (rw + rv)
-
-
-def _varying_entries(system: SDLCS) -> tuple[dict, bool]:
-    """Per field, the entries that change with the uncertain parameters; and whether affine."""
-    nominal = system.nominal.as_dict()
-    names = system.uncertain
-    if not names:
-        return {f: () for f in LCS_FIELDS}, True
-    theta0 = np.array([system.params[p] for p in names])
-    # Affinity check at a few points far out in the tails: exact zeros of the sensitivities
-    # mean "constant" only for an affine model.
-    shifts = (
-        np.random.default_rng(0).normal(size=(3, len(names)))
-        * 6
-        * np.array([system.param_std[p] for p in names])
-    )
-
-    def matrices(theta):
-        return system.matrices({p: theta[k] for k, p in enumerate(names)})
-
-    @jax.jit  # one compilation instead of op-by-op dispatch of the model's every operation
-    def probe(theta0, shifts):
-        return jax.jacfwd(matrices)(theta0), jax.vmap(matrices)(theta0[None] + shifts)
-
-    jac, got = probe(jnp.asarray(theta0), jnp.asarray(shifts))
-    mask, affine = {}, True
-    for f in LCS_FIELDS:
-        J = np.asarray(getattr(jac, f))  # (*shape, n_unc)
-        mask[f] = np.any(J != 0, axis=-1)
-        lin = nominal[f][None] + np.moveaxis(J @ shifts.T, -1, 0)
-        if np.any(np.abs(np.asarray(getattr(got, f)) - lin) > 1e-9 * (1.0 + np.abs(nominal[f]))):
-            affine = False
-    if not affine:
-        mask = {f: np.ones(nominal[f].shape, dtype=bool) for f in LCS_FIELDS}
-    varying = {f: tuple(zip(*np.nonzero(mask[f]), strict=True)) for f in LCS_FIELDS}
-    return varying, affine
-
-
-def select_solver(F0: np.ndarray, varying: tuple, *, count: bool = True):
-    """`lcp.Auto` for this system's F: its zero pattern, and whether entries vary per sample.
-
-    Entries that vary with the uncertain parameters are never taken as structural zeros, even
-    where the nominal value is 0; blocks of F that do not vary are solved as a shared F, with
-    their entries baked in where that gives the same numbers (`Auto(bake=True)`, docs/lcp.md).
-    """
-    mask = np.zeros(F0.shape, dtype=bool)
-    for idx in varying:
-        mask[idx] = True
-    return lcp.Auto(count=count, bake=True).select(F0, varying=mask)
-
-
-def make_spec(
-    system: SDLCS,
-    task: Task,
-    events: str,
-    solver=None,
-    *,
-    count: bool = True,
-    contact: AbstractContactModel | None = None,
-    rng: str = "threefry",
-) -> RolloutSpec:
-    """The static description of the rollouts (see the module docstring).
-
-    The plan-specific arrays (inputs, planned modes, x0, constraint bounds) are not part of it:
-    they are arguments of the compiled functions (`plan_arrays`), so plans of one system share
-    one compilation.
-    """
-    check_choice("events", events, EVENTS)
-    check_choice("rng", rng, RNGS)
-    varying, _ = _varying_entries(system)
-    const = system.nominal.as_dict()
-    G, _, _, active = task.constraint_arrays()
-    terminal = task.terminal_mask()
-    event_mask = np.ones(G.shape[0], dtype=bool) if events == "all" else terminal
-    contact = Exact() if contact is None else contact
-    contact.validate(system.nc)
-    if solver is None:  # chosen for the matrix the contact model's LCP has
-        solver = select_solver(np.asarray(contact.matrix(const["F"])), varying["F"], count=count)
-    names = system.uncertain
-    return RolloutSpec(
-        nx=system.nx,
-        nu=system.nu,
-        nc=system.nc,
-        horizon=task.horizon,
-        const=const,
-        varying=varying,
-        model=system.matrices,
-        unc_names=names,
-        unc_mean=np.array([system.params[p] for p in names]),
-        unc_std=np.array([system.param_std[p] for p in names]),
-        L0=psd_factor(task.Sigma0),
-        Lw=psd_factor(system.W),
-        Lv=psd_factor(system.V),
-        G=G,
-        active=active,
-        events=event_mask,
-        terminal=terminal,
-        epsilon=task.epsilon,
-        solver=solver,
-        contact=contact,
-        acting=acting_channels(const["C"], varying["C"]),
-        rng=rng,
-        unroll=scan_unroll(solver),
-    )
-
-
-def scan_unroll(solver: lcp.AbstractLCPSolver) -> int:
-    """Steps per iteration of the counting rollout's `lax.scan`: 2 for a block-triangular
-    solve (the dual manipulators: 1.3-1.4x rollouts/s with its solution behind an
-    `optimization_barrier`, benchmarks/results/rollout_step_ab.json), else 1 (the cartpole's
-    and the sliding box's steps measured 0.8-0.9x with 2). Unrolling changes which operations
-    XLA fuses, never what a step computes: the counts and the final states are bit-identical
-    (measured on every stored plan); the recording rollout (`record_block`, the replay) keeps
-    one step per iteration, so its recorded states keep their bits too."""
-    return 2 if isinstance(solver, lcp.BlockTriangular) else 1
-
-
-def acting_channels(C0: np.ndarray, varying: tuple) -> np.ndarray:
-    """(nc,) bool: the channels whose force enters the state update, a column of C nonzero
-    (nominally, or varying with the parameters). The others are slacks (the friction cone's
-    gamma): their realised mode is not one of motion, and a sticking LCP leaves it free."""
-    acting = np.any(np.asarray(C0) != 0, axis=0)
-    for _, j in varying:
-        acting[j] = True
-    return acting
-
-
-# --- unrolled linear algebra over static sparsity ----------------------------------------
-
-
-def _entry(spec: RolloutSpec, mats, field: str, idx):
-    """Entry `idx` of matrix `field`: per-sample array if it varies, else a Python float."""
-    if idx in spec.varying[field]:
-        return getattr(mats, field)[idx]
-    return float(spec.const[field][idx])
-
-
-def _matvec(spec, mats, field: str, v: list) -> list:
-    """Rows of `M @ v` for a (rows, len(v)) matrix, `v` a list of per-sample arrays."""
-    M = spec.const[field]
-    rows = []
-    for i in range(M.shape[0]):
-        acc = None
-        for j in range(M.shape[1]):
-            c = _entry(spec, mats, field, (i, j))
-            if isinstance(c, float) and c == 0.0:
-                continue
-            term = v[j] if (isinstance(c, float) and c == 1.0) else c * v[j]
-            acc = term if acc is None else acc + term
-        rows.append(acc)
-    return rows
-
-
-def _dense_const(M: np.ndarray, v: list) -> list:
-    """Rows of a constant matrix times a list of per-sample arrays (factor matrices)."""
-    rows = []
-    for i in range(M.shape[0]):
-        acc = None
-        for j in range(M.shape[1]):
-            if M[i, j] != 0.0:
-                term = float(M[i, j]) * v[j]
-                acc = term if acc is None else acc + term
-        rows.append(acc)
-    return rows
-
-
-def _add(a, b):
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return a + b
-
-
-def _vector(spec, mats, field: str, like) -> list:
-    out = []
-    for i in range(spec.const[field].shape[0]):
-        c = _entry(spec, mats, field, (i,))
-        out.append(c if not isinstance(c, float) else (None if c == 0.0 else c + 0 * like))
-    return out
 
 
 # --- one block ------------------------------------------------------------------------------
@@ -321,30 +113,6 @@ def plan_arrays(task: Task, u, z, K=None, xbar=None) -> dict:
         out["u_lo"] = jnp.asarray(task.u_min, dtype=jnp.float64)
         out["u_hi"] = jnp.asarray(task.u_max, dtype=jnp.float64)
     return out
-
-
-class Counts(NamedTuple):
-    """Integer counts over the valid samples of a block, a chunk or a whole run.
-
-    A pytree (sums over blocks and devices are `jax.tree.map`s); `plus` adds two of them.
-    """
-
-    valid: Array  # () samples counted
-    violations: Array  # () samples violating a counted constraint, or with a failed LCP
-    terminal_violations: Array  # () the same with the terminal set's constraints alone
-    lcp_failures: Array  # () samples with at least one failed LCP
-    failed_solves: Array  # () failed LCPs in all
-    mode_agree: Array  # () samples whose realised modes equal the plan's at every step
-    mode_agree_channel: Array  # (nc,) the same, per contact channel
-    multi_solution: Array  # () LCPs with more than one solution (where the solver counts)
-    per_constraint: Array  # (L,) samples violating constraint l at some step
-    per_step: Array  # (N+1,) samples violating a counted constraint at step k
-    per_constraint_step: Array  # (N+1, L)
-    saturated: Array  # (N, nu) samples whose policy input was clipped (0 for open-loop)
-    mode_agree_acting: Array  # () as mode_agree, over the acting channels (slacks left out)
-
-    def plus(self, other: Counts) -> Counts:
-        return jax.tree.map(lambda a, b: a + b, self, other)
 
 
 def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
@@ -494,24 +262,6 @@ def _event_any(spec, bad):
     return jnp.any(bad & jnp.asarray(spec.events)[:, None], axis=0)
 
 
-def _lcp_matrix(spec: RolloutSpec, mats):
-    """F for `solver.init`: constant (n, n, 1), or (n, n, S) with the varying entries."""
-    if not spec.varying["F"]:
-        return jnp.asarray(spec.const["F"])[..., None]
-    n = spec.nc
-    lanes = None
-    for idx in spec.varying["F"]:
-        lanes = mats.F[idx].shape[-1]
-    rows = []
-    for i in range(n):
-        row = []
-        for j in range(n):
-            c = _entry(spec, mats, "F", (i, j))
-            row.append(jnp.full((lanes,), c) if isinstance(c, float) else c)
-        rows.append(jnp.stack(row))
-    return jnp.stack(rows)
-
-
 # --- chunks over devices ----------------------------------------------------------------
 
 
@@ -552,22 +302,6 @@ def chunk_counter(spec: RolloutSpec, blocks_per_device: int):
         return jax.tree.map(lambda v: jnp.sum(v, axis=0), counts)
 
     return run, ndev * blocks_per_device
-
-
-def nominal_spec(spec: RolloutSpec) -> RolloutSpec:
-    """The same rollouts without noise at the nominal parameters: the plan's replay.
-
-    Every uncertain parameter sits at its mean (zero spread) and x0, w, v have no factor
-    columns, so every lane of a block is the noise-free rollout of the plan; the dynamics,
-    the LCP solver and the constraint counts are the verifier's own.
-    """
-    return dataclasses.replace(
-        spec,
-        unc_std=np.zeros_like(spec.unc_std),
-        L0=np.zeros((spec.nx, 0)),
-        Lw=np.zeros((spec.nx, 0)),
-        Lv=np.zeros((spec.nc, 0)),
-    )
 
 
 def replayer(spec: RolloutSpec):

@@ -171,24 +171,37 @@ def test_no_dual_bound_reads_as_none_not_1e20():
 
 def test_a_stage_stopped_before_its_bound_gives_no_gap(tmp_path):
     """A real SCIP stage that ends at its first solution (`limits/solutions` 1: the start,
-    accepted before the root relaxation, the same state as an interrupt there): the plan's
-    gap is inf and its dual bound None, the stage's gap None, and the plan file holds them
-    (gap null); the first stage, which has a bound, keeps its finite gap.
+    accepted before the root relaxation, the same state as an interrupt there) has no bound:
+    its gap is None in the stages. Where it is the only stage (the erm point is the start:
+    no first solve), the plan's gap is inf and its dual bound None, and the plan file holds
+    them (gap null). After a first solve that has a bound, that bound is carried over
+    (`_carry`): the plan's gap is the returned point's against it, finite, and
+    `dual_bound_stage` names the first stage.
 
     Catches: the plan gap near 1e20 of an unbounded stage (1.6e20 before the repair), a
-    -1e20 recorded as the dual bound.
+    -1e20 recorded as the dual bound; the first stage's bound dropped (gap inf).
     """
     from sdlcs_jax import load_plan, save_plan
     from sdlcs_jax.planners import plan_miqpcc
+    from sdlcs_jax.planners.miqp._solvers import relative_gap
 
     system, task = systems.get("sliding_box", delta=0.5, horizon=3)
-    plan = plan_miqpcc(system, task, scip_params={"limits/solutions": 1})
+    params = {"limits/solutions": 1}
+    alone = plan_miqpcc(system, task, scip_params=params, first_point="erm")
+    (stage,) = alone.settings["stages"]
+    assert stage["warm"] and stage["status"] == "sollimit" and stage["gap"] is None
+    assert alone.gap == float("inf") and alone.settings["dual_bound"] is None
+    save_plan(alone, tmp_path / "p.json")
+    assert load_plan(tmp_path / "p.json").gap == float("inf")
+
+    plan = plan_miqpcc(system, task, scip_params=params)
     first, second = plan.settings["stages"]
     assert second["warm"] and second["status"] == "sollimit" and second["gap"] is None
     assert first["gap"] is not None and 0 <= first["gap"] <= 1 + 1e-6  # bound ~ 0
-    assert plan.gap == float("inf") and plan.settings["dual_bound"] is None
-    save_plan(plan, tmp_path / "p.json")
-    assert load_plan(tmp_path / "p.json").gap == float("inf")
+    bound = plan.settings["dual_bound"]
+    assert bound is not None and plan.settings["dual_bound_stage"] == 0
+    assert plan.gap == relative_gap(plan.objective, max(min(bound, plan.objective), 0.0))
+    assert plan.gap <= 1 + 1e-6 and plan.status == "sollimit"
 
 
 def test_optimal_only_where_the_returned_points_gap_proves_mip_gap(monkeypatch):

@@ -105,9 +105,11 @@ class MIQPSettings(eqx.Module):
             it). Same optimum where both are proven (docs/planner.md measures the time).
             After a concurrent solve SCIP's dual bound read back can be stale: where it does
             not prove `mip_gap` the status is "gap_unverified", not "optimal".
-        progress: called while SCIP solves with a `miqp.Progress` (elapsed seconds of the
-            current solve, incumbent cost, dual bound, gap) at each new incumbent and about
-            every half second; None: nothing (the other solvers ignore it).
+        progress: called while SCIP solves with a `miqp.Progress` (seconds since the solve
+            began, the best incumbent cost and dual bound of all stages so far, their gap)
+            at each new incumbent and about every half second, and at each improvement of a
+            `first_point`; `Progress.has_incumbent` is False (incumbent inf) only while no
+            point is known yet. None: nothing (the other solvers ignore it).
         race: None (default: one solve) or two or more named runs (`RACE_RUNS`, e.g.
             `("erm", "nominal")`), each solving this MIQP in its own process with its own
             first point and SCIP settings; the first proof stops the others

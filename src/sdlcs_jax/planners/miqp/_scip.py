@@ -19,6 +19,7 @@ $t = b - A x$, $\|t_{1:}\| \le t_0$ (with $t$ as auxiliary variables, as cvxpy d
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -36,13 +37,20 @@ INTEGRALITY_TOL = 1e-4
 
 @dataclasses.dataclass(frozen=True)
 class Progress:
-    """A snapshot of a running solve: seconds, incumbent cost (inf: none yet), dual bound,
-    relative gap $|p - d| / |p|$ (inf where undefined)."""
+    """A snapshot of a running solve: seconds, incumbent cost (inf: none yet, and
+    `has_incumbent` False), dual bound (-inf: none yet), relative gap $|p - d| / |p|$ (inf
+    where undefined). Through `solve_miqp` the seconds are the planner's (since the solve
+    began) and the incumbent and bound the best of all its stages (`_carry`)."""
 
     elapsed: float
     incumbent: float
     bound: float
     gap: float
+
+    @property
+    def has_incumbent(self) -> bool:
+        """Whether a feasible point is known (else `incumbent` is inf: none yet)."""
+        return math.isfinite(self.incumbent)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -29,6 +29,7 @@ from ..._plan import Plan
 from ..._task import Task
 from .._miqpcc import MIQPSettings
 from ._build import build
+from ._carry import Carried
 from ._coefficients import Coefficients, coefficients, with_cost_cutoff
 from ._conflicts import conflicts
 from ._first_point import first_point
@@ -37,7 +38,7 @@ from ._point import SolvedPoint, check_point, polish, read_point, retrieve
 from ._precheck import Diagnosis, precheck
 from ._record import SolveStats, Stage, settings_record
 from ._scip import Progress
-from ._solvers import UNVERIFIED, SolveInfo, check_solver, relative_gap, solve
+from ._solvers import SolveInfo, check_solver, solve
 from ._tighten import tighten
 
 __all__ = ["backed_off", "solve_miqp"]
@@ -58,6 +59,8 @@ class _Problem:
     hull: StepModes | None = None
     #: the mode counts taken (`mode_counts`, "auto" resolved: `_hull.auto_formulation`)
     mode_counts: bool = False
+    #: the best incumbent and bound over the stages (`_carry`; progress passes through it)
+    carried: Carried | None = None
 
 
 def _infeasible(diagnosis: Diagnosis, why: str) -> InfeasibleError:
@@ -117,12 +120,14 @@ def _run(
         verbose=s.verbose,
         warm=start is not None,
         options=_options(s, p.solver, p.mode_counts),
-        progress=s.progress,
+        progress=None if p.carried is None else p.carried.callback(),
         cuts=cuts,
         threads=s.threads if p.solver == "SCIP" else 1,
     )
     gap = info.gap if np.isfinite(info.gap) else None
     stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
+    if p.carried is not None:
+        p.carried.stage(info)
     if info.status in ("infeasible", "infeasible_or_unbounded"):
         raise _infeasible(p.diagnosis, f"{p.solver}: the MIQPCC is infeasible ({info.status})")
     has_point = info.has_point and handles.u.value is not None
@@ -219,7 +224,8 @@ def solve_miqp(
         raise _infeasible(diagnosis, "the MIQPCC is infeasible (pre-check, Lemma 1)")
     coef = coef.replace(forced=diagnosis.forced)
     formulation, counts = auto_formulation(system, settings.formulation, settings.mode_counts)
-    p = _Problem(system, task, settings, name, diagnosis, mode_counts=counts)
+    carried = Carried(settings.progress, t_start)
+    p = _Problem(system, task, settings, name, diagnosis, mode_counts=counts, carried=carried)
 
     # 2. bound tightening (LPs over the relaxation; still no MIP solver)
     coef, stats = _tightened(p, coef, SolveStats())
@@ -238,11 +244,10 @@ def solve_miqp(
         incumbent = _incumbent_from_plan(system, task, coef, settings.warm_start)
         used_plan = incumbent is not None
     elif settings.warm_start and settings.first_point != "solver":
-        report = settings.progress
 
         def report_point(seconds: float, cost: float) -> None:
-            if report is not None:
-                report(Progress(seconds, cost, -np.inf, np.inf))
+            carried.point(cost)
+            carried.report(Progress(seconds, cost, -np.inf, np.inf))
 
         incumbent, first_record = first_point(
             system,
@@ -261,6 +266,7 @@ def solve_miqp(
         info, point, stats = _run(p, coef, first, None, stats)
         if point is not None:
             point = _polished(p, coef, point)
+            carried.point(point.objective)
             incumbent = None if info.status == "optimal" else point
     limit = settings.time_limit
     out_of_time = limit is not None and stats.solver_time >= limit
@@ -286,15 +292,14 @@ def solve_miqp(
     if info is None:  # a point means a solve ran (a given plan only warm-starts one)
         raise AssertionError("solve_miqp: a point without a solve")
 
-    # 4. the gap of the point returned (its polished cost against the final dual bound); a
-    # solver's "optimal" stands only where that gap proves `mip_gap` (the polish can cost a
-    # little more than the solver's leaking incumbent): else "gap_unverified"
-    gap, status = info.gap, info.status
-    if info.dual_bound is not None and abs(info.dual_bound) < 1e19:
-        gap = relative_gap(point.objective, max(min(info.dual_bound, point.objective), 0.0))
-        if status == "optimal" and not gap <= settings.mip_gap:
-            status = UNVERIFIED
-    info = dataclasses.replace(info, solve_time=stats.solver_time, gap=gap, status=status)
+    # 4. the gap of the point returned (its polished cost against the best dual bound of
+    # all stages: `_carry`); "optimal" only where that gap proves `mip_gap` (the polish can
+    # cost a little more than the solver's leaking incumbent): else "gap_unverified"
+    gap, status = carried.verdict(point.objective, info, settings.mip_gap)
+    bound = carried.bound if np.isfinite(carried.bound) else info.dual_bound
+    info = dataclasses.replace(
+        info, solve_time=stats.solver_time, gap=gap, status=status, dual_bound=bound
+    )
     record = settings_record(
         task,
         settings,
@@ -306,6 +311,8 @@ def solve_miqp(
         used_plan=used_plan,
         seconds=time.perf_counter() - t_start,
     )
+    if carried.bound_stage is not None and carried.bound_stage < len(stats.stages) - 1:
+        record["dual_bound_stage"] = carried.bound_stage  # an earlier stage's bound is best
     if settings.conflict_cuts:  # only where the option is taken: default records unchanged
         record["conflict_cuts"] = True
     if settings.threads != 1:

@@ -63,6 +63,19 @@ STRATEGIES = {
     # one setting for every system: the hull and the counts where the contact rows do not
     # depend on the states (D = 0, the box), the big-M rows elsewhere (`auto_formulation`)
     "auto": dict(first_point="erm", formulation="auto", mode_counts="auto"),
+    # SCIP settings on top of the erm point (exact: the same optimum; the dual manipulators'
+    # proof, benchmarks/results/plan_dual_proof.json, docs/planner.md)
+    "erm_noheur": dict(first_point="erm", scip_heuristics="off"),
+    "erm_norestart": dict(first_point="erm", scip_params={"presolving/maxrestarts": 0}),
+    "erm_inference": dict(first_point="erm", scip_params={"branching/inference/priority": 99999}),
+    "erm_dfs": dict(first_point="erm", scip_params={"nodeselection/dfs/stdpriority": 999999}),
+    "erm_nosepa": dict(
+        first_point="erm",
+        scip_params={"separating/maxrounds": 0, "separating/maxroundsroot": 0},
+    ),
+    "erm_optimality": dict(first_point="erm", scip_emphasis="optimality"),
+    # the modes of the channels whose gap depends on the state branched first (kept)
+    "erm_state_first": dict(first_point="erm", branching="state_first"),
     # the CPLEX Community Edition through cvxpy (pip install cplex), default settings
     # otherwise; no progress reports, so only the final point is timed (`history`: False)
     "cplex": dict(solver="CPLEX"),
@@ -111,6 +124,7 @@ def run(name: str, delta: float, strategy: str, limit: float) -> dict:
         status=plan.status,
         gap=plan.gap if np.isfinite(plan.gap) else None,
         dual_bound=s["dual_bound"],
+        nodes=s["nodes"],
         solve_time=plan.solve_time,
         wall_time=wall,
         stages=s["stages"],

@@ -66,6 +66,13 @@ RACE_RUNS: tuple[RaceRun, ...] = get_args(RaceRun)
 Formulation = Literal["big_m", "hull", "auto"]
 FORMULATIONS: tuple[Formulation, ...] = get_args(Formulation)
 
+#: SCIP's branching order on the modes: "scip" (SCIP's own, the default) or "state_first"
+#: (the modes of the channels whose gap depends on the state, rows of D that are not zero,
+#: before the others: the dual manipulators' arm contacts before the friction modes; the same
+#: optimum, fewer nodes; `planners/miqp/_strategy.py`, docs/planner.md).
+Branching = Literal["scip", "state_first"]
+BRANCHINGS: tuple[Branching, ...] = get_args(Branching)
+
 #: The MIQP's mode counts (one integer per contact channel): off (False, the default), on
 #: (True) or "auto" (on where the formulation taken is the hull, whose relaxation bounds them).
 ModeCounts = Literal[False, True, "auto"]

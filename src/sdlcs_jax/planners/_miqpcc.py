@@ -20,6 +20,7 @@ import numpy as np
 from .._allocation import RiskAllocation
 from .._lcs import SDLCS
 from .._options import (
+    BRANCHINGS,
     CONTACT_FORMS,
     FEEDBACK_FORCES,
     FEEDBACK_MODES,
@@ -28,6 +29,7 @@ from .._options import (
     MODE_COUNTS,
     RACE_RUNS,
     SIGMA_X_MODES,
+    Branching,
     Contact,
     Feedback,
     FeedbackForces,
@@ -87,6 +89,12 @@ class MIQPSettings(eqx.Module):
             (`presolving/maxrounds` 0, unless `options` set it): the presolve
             multi-aggregates the count away. docs/planner.md measures it. "auto": the
             counts where the formulation taken is the hull (whose relaxation bounds them).
+        branching: SCIP's order of branching on the modes: "scip" (default, SCIP's own) or
+            "state_first": the modes of the channels whose gap depends on the state (the
+            rows of $D$ that are not zero: the dual manipulators' arm contacts) get branching
+            priority 1, the others 0 (SCIP picks among the fractional modes of the highest
+            priority by its own scores). Exact: only the search order changes. SCIP only.
+            Measured on the dual manipulators in docs/planner.md.
         contact: "paper" (contact keeps $\bar y \in [\zeta\psi, \epsilon - \zeta\psi]$) or
             "lcp" (contact keeps $\bar y = 0$, what the exact LCP gives noise-free, so that the
             noise-free replay follows the plan; the contact mode's chance constraint is
@@ -135,6 +143,7 @@ class MIQPSettings(eqx.Module):
     conflict_cuts: bool = False
     formulation: Formulation = "big_m"
     mode_counts: ModeCounts = False
+    branching: Branching = "scip"
     contact: Contact = "paper"
     polish: str | None = "CLARABEL"
     verbose: bool = False
@@ -161,6 +170,7 @@ class MIQPSettings(eqx.Module):
         check_choice("contact", self.contact, CONTACT_FORMS)
         check_choice("first_point", self.first_point, FIRST_POINTS)
         check_choice("formulation", self.formulation, FORMULATIONS)
+        check_choice("branching", self.branching, BRANCHINGS)
         if not isinstance(self.mode_counts, (bool, np.bool_, str)):  # 0 / 1 would pass the check
             raise TypeError(f"mode_counts: expected one of {MODE_COUNTS}, got {self.mode_counts!r}")
         check_choice("mode_counts", self.mode_counts, MODE_COUNTS)

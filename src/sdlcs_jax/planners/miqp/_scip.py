@@ -204,6 +204,7 @@ def solve_scip(
     restrict: tuple[cp.Variable, np.ndarray] | None = None,
     cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
     threads: int = 1,
+    priorities: tuple[cp.Variable | cp.Parameter, np.ndarray] | None = None,
 ) -> ScipRun:
     r"""Solve `problem` (an MIQP made by `build`) with SCIP; write the point into its variables.
 
@@ -231,6 +232,9 @@ def solve_scip(
             (SCIP's concurrent solvers race on copies of the problem with different settings
             and seeds, the first to finish wins; the start goes to every one). No event
             handler then: no progress, no history of incumbents and bounds.
+        priorities: `(variable, priority)` for a boolean variable: SCIP's branching
+            priority of each entry (integers, same shape; SCIP branches on the fractional
+            variables of the highest priority first; the default is 0 for all).
 
     Returns:
         A `ScipRun`; the variables hold the best point where `has_point`.
@@ -271,6 +275,10 @@ def solve_scip(
             model.addCons(
                 literal(k, i, v) + literal(l, j, w) <= 1, name=f"conflict_{k}_{i}_{l}_{j}"
             )
+    if priorities is not None and priorities[0].id in columns:  # (a fixed z: no columns)
+        var, prio = priorities
+        for k, value in enumerate(np.asarray(prio).ravel(order="F")):
+            model.chgVarBranchPriority(variables[columns[var.id] + k], int(value))
     if restrict is not None:
         var, codes = restrict
         flat = np.asarray(codes).ravel(order="F")

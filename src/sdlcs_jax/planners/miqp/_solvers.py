@@ -199,6 +199,7 @@ def solve(
     progress: Callable[[Progress], None] | None = None,
     cuts: tuple[cp.Variable | cp.Parameter, tuple] | None = None,
     threads: int = 1,
+    priorities: tuple[cp.Variable | cp.Parameter, np.ndarray] | None = None,
 ) -> SolveInfo:
     """Solve a built problem with `solver`; map the outcome to a plan status.
 
@@ -217,6 +218,7 @@ def solve(
             new incumbent and about every half second (the other solvers ignore it).
         cuts: SCIP only: conflict inequalities on the modes (`solve_scip`).
         threads: SCIP only: more than 1 runs SCIP's concurrent solve (`solve_scip`).
+        priorities: SCIP only: branching priorities of a boolean variable (`solve_scip`).
 
     Returns:
         A `SolveInfo`; `has_point` says whether the variables hold the solver's point.
@@ -233,6 +235,7 @@ def solve(
             progress=progress,
             cuts=cuts,
             threads=threads,
+            priorities=priorities,
         )
         status, gap, nodes, _, dual = scip_status(run.model, mip_gap, concurrent=threads > 1)
         return SolveInfo(

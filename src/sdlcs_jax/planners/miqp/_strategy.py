@@ -41,7 +41,7 @@ from ._scip import Progress
 from ._solvers import SolveInfo, check_solver, solve
 from ._tighten import tighten
 
-__all__ = ["backed_off", "solve_miqp"]
+__all__ = ["backed_off", "branch_priorities", "solve_miqp"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +123,11 @@ def _run(
         progress=None if p.carried is None else p.carried.callback(),
         cuts=cuts,
         threads=s.threads if p.solver == "SCIP" else 1,
+        priorities=(
+            (handles.z, branch_priorities(p.system, p.task))
+            if s.branching == "state_first" and p.solver == "SCIP"
+            else None
+        ),
     )
     gap = info.gap if np.isfinite(info.gap) else None
     stats = stats.with_stage(Stage(info.solve_time, info.status, gap, start is not None))
@@ -132,6 +137,14 @@ def _run(
         raise _infeasible(p.diagnosis, f"{p.solver}: the MIQPCC is infeasible ({info.status})")
     has_point = info.has_point and handles.u.value is not None
     return info, (read_point(problem, handles, info) if has_point else None), stats
+
+
+def branch_priorities(system: SDLCS, task: Task) -> np.ndarray:
+    """`branching="state_first"`: `(N, nc)` SCIP branching priorities of the modes, 1 for
+    the channels whose gap depends on the state (a row of D that is not zero), else 0."""
+    D = np.asarray(system.nominal.as_dict()["D"], dtype=np.float64)
+    state = np.any(D != 0, axis=1).astype(int)
+    return np.broadcast_to(state, (task.horizon, system.nc)).copy()
 
 
 def _options(s: MIQPSettings, solver: str, mode_counts: bool) -> dict[str, Any]:
@@ -317,6 +330,8 @@ def solve_miqp(
         record["conflict_cuts"] = True
     if settings.threads != 1:
         record["threads"] = int(settings.threads)
+    if settings.branching != "scip":  # only where the option is taken
+        record["branching"] = settings.branching
     if settings.formulation != "big_m":  # only where the option is taken
         record["formulation"] = settings.formulation
     if settings.formulation == "auto":

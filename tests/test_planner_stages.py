@@ -106,6 +106,29 @@ def test_progress_carries_the_incumbent_known_before_scip_has_one(box3, monkeypa
     assert calls[-1].incumbent <= plan.objective * (1 + 1e-6)
 
 
+def test_progress_carries_a_given_plans_cost(box3, monkeypatch):
+    """A plan given as the warm start is a known incumbent: with the same stand-in (SCIP's
+    state before it takes the start first), every call carries its cost or better.
+
+    Catches: the given plan's cost not carried (the first calls without an incumbent).
+    """
+    system, task = box3
+    given = plan_miqpcc(system, task)
+    real = _strategy.solve
+
+    def stand_in(problem, **kwargs):
+        kwargs["progress"](Progress(0.0, math.inf, -math.inf, math.inf))
+        return real(problem, **kwargs)
+
+    monkeypatch.setattr(_strategy, "solve", stand_in)
+    calls: list[Progress] = []
+    plan = plan_miqpcc(system, task, warm_start=given, progress=calls.append)
+    assert plan.settings["warm_start_used"] and calls
+    assert all(c.has_incumbent for c in calls)
+    assert calls[0].incumbent <= given.objective * (1 + 1e-9)
+    _assert_monotone(calls)
+
+
 def test_progress_of_a_real_solve_says_when_there_is_no_incumbent_yet():
     """The sliding box (N = 6) with SCIP's own first point, two real stages: the calls
     before SCIP's first point say so (`has_incumbent` False, inf), every call after has one;

@@ -256,6 +256,8 @@ def solve_miqp(
     if isinstance(settings.warm_start, Plan):
         incumbent = _incumbent_from_plan(system, task, coef, settings.warm_start)
         used_plan = incumbent is not None
+        if incumbent is not None:
+            carried.point(incumbent.objective)
     elif settings.warm_start and settings.first_point != "solver":
 
         def report_point(seconds: float, cost: float) -> None:

@@ -76,6 +76,14 @@ STRATEGIES = {
     "erm_optimality": dict(first_point="erm", scip_emphasis="optimality"),
     # the modes of the channels whose gap depends on the state branched first (kept)
     "erm_state_first": dict(first_point="erm", branching="state_first"),
+    "erm_state_first_norestart": dict(
+        first_point="erm", branching="state_first", scip_params={"presolving/maxrestarts": 0}
+    ),
+    "erm_state_first_sb": dict(  # less strong branching (reliable after 1 branching)
+        first_point="erm",
+        branching="state_first",
+        scip_params={"branching/relpscost/minreliable": 0, "branching/relpscost/maxreliable": 1},
+    ),
     # the CPLEX Community Edition through cvxpy (pip install cplex), default settings
     # otherwise; no progress reports, so only the final point is timed (`history`: False)
     "cplex": dict(solver="CPLEX"),

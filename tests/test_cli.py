@@ -469,6 +469,44 @@ def test_plan_race_reaches_the_planner(tmp_path, monkeypatch):
     assert main([*argv, "--race", "erm,nominal", "--certify"]) == 2
 
 
+def test_plan_branching_reaches_the_settings(tmp_path, monkeypatch, capsys):
+    """Catches: --branching parsed but not passed on (the settings keep "scip"), the
+    registry not taking it (planner_for's TypeError: a crash, exit 4), passed when not asked
+    for (the default plan's record would gain the key), not passed to --certify's planner, or
+    a bad value refused only by the planner (exit 2 after the set-up) instead of the parser."""
+    import sdlcs_jax._certify as certify_module
+    import sdlcs_jax.planners as planners
+    from sdlcs_jax import PlanningError
+
+    seen: list[tuple[dict, object]] = []
+
+    def fake(system, task, method, **options):  # the real settings, no SCIP solve
+        seen.append((options, planners.planner_for(method, **options).settings))
+        raise PlanningError("stop here")
+
+    def fake_certify(system, task, **options):
+        seen.append((options, None))
+        raise PlanningError("stop here")
+
+    monkeypatch.setattr(planners, "make_plan", fake)
+    monkeypatch.setattr(certify_module, "certify", fake_certify)
+    argv = ["plan", "dual_manipulators", "--delta", "0.3", "-o", str(tmp_path / "d.json")]
+    assert main([*argv, "--branching", "state_first"]) == 1
+    assert main([*argv, "--method", "nominal", "--branching", "state_first"]) == 1
+    assert main(argv) == 1
+    assert main([*argv, "--branching", "scip"]) == 1
+    assert [s.branching for _, s in seen] == ["state_first", "state_first", "scip", "scip"]
+    assert "branching" not in seen[2][0] and "branching" not in seen[3][0]
+    assert main([*argv, "--certify", "--branching", "state_first"]) == 1
+    assert seen[4][0]["branching"] == "state_first"
+    capsys.readouterr()
+    assert main([*argv, "--branching", "arms_first"]) == 2
+    assert len(seen) == 5  # refused by the parser: no planner made
+    err = capsys.readouterr().err
+    assert "--branching" in err and "invalid choice" in err and "state_first" in err, err
+    assert not (tmp_path / "d.json").exists()
+
+
 def test_plan_formulation_and_mode_counts_reach_the_planner(tmp_path, monkeypatch):
     """Catches: --formulation / --mode-counts parsed but not passed on (or the registry
     dropping them: the MIQPCC would keep "big_m"), or passed when not asked for (the default

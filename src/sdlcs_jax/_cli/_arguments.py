@@ -6,6 +6,7 @@ import argparse
 import textwrap
 
 from .._options import (
+    BRANCHINGS,
     CONTACT_FORMS,
     EVENTS,
     FAMILYWISE,
@@ -204,6 +205,19 @@ def parser() -> argparse.ArgumentParser:
         "--formulation hull bounded from the first incumbent's cost before the solve); "
         "SCIP's presolve off; '--mode-counts auto': only where the hull is taken "
         "(miqpcc, nominal; docs/planner.md)",
+    )
+    pl.add_argument(
+        "--branching",
+        choices=BRANCHINGS,
+        default="scip",
+        help="SCIP's order of branching on the contact modes: scip (SCIP's own, default) or "
+        "state_first (first the modes of the channels whose gap depends on the state, the "
+        "rows of D that are not zero: the dual manipulators' arm contacts; then SCIP's own "
+        "scores). Exact: only the search order changes. It helps where the proof is the "
+        "exhaustion of the tree, as on the dual manipulators with --first-point erm: 0.42-0.66 "
+        "of the nodes, median 0.86 of the time to the proof (15 of 16 runs faster), measured "
+        "on a loaded 2-core machine; the box (no state-dependent gap) and the cartpole (every "
+        "gap state-dependent) keep SCIP's order. SCIP only; miqpcc, nominal; docs/planner.md",
     )
     pl.add_argument(
         "--race",

@@ -80,13 +80,15 @@ def cmd_plan(args) -> int:
 
 
 def _formulation(args) -> dict:
-    """`--formulation` / `--mode-counts`, passed on only where taken (the default plan's
-    record stays as it was)."""
+    """`--formulation` / `--mode-counts` / `--branching`, passed on only where taken (the
+    default plan's record stays as it was)."""
     options: dict = {}
     if args.formulation != "big_m":
         options["formulation"] = args.formulation
     if args.mode_counts:
         options["mode_counts"] = args.mode_counts  # True, or "auto" (with the hull only)
+    if args.branching != "scip":
+        options["branching"] = args.branching
     return options
 
 

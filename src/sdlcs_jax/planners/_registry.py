@@ -37,6 +37,7 @@ _APPLIES: dict[str, tuple[Method, ...]] = {
     "race": ("miqpcc", "nominal"),
     "formulation": ("miqpcc", "nominal"),
     "mode_counts": ("miqpcc", "nominal"),
+    "branching": ("miqpcc", "nominal"),
     "beta": ("erm", "ccc"),
     "delta_z": ("ccc",),
 }
@@ -51,8 +52,8 @@ def planner_for(method: Method, **options: Any) -> AbstractPlanner:
             "paper" or "lcp"); sigma_x (miqpcc: "paper" or "modes"); feedback (miqpcc:
             "none" or "lqr", docs/feedback.md); feedback_forces (miqpcc with feedback "lqr":
             "lambda_u" or "planned"); first_point, threads, race, formulation,
-            mode_counts (miqpcc, nominal: `MIQPSettings`); beta (erm, ccc); delta_z (ccc); verbose,
-            progress (miqpcc, nominal). An option that does not apply to
+            mode_counts, branching (miqpcc, nominal: `MIQPSettings`); beta (erm, ccc);
+            delta_z (ccc); verbose, progress (miqpcc, nominal). An option that does not apply to
             `method` is ignored, except a covariance model for the nominal plan.
     """
     check_choice("method", method, METHODS)

@@ -275,3 +275,39 @@ def test_nothing_in_the_project_uses_a_deprecated_home():
         and not any(imp == o or imp.startswith(o + ".") for o in old)
     ]
     assert found == []
+
+
+@pytest.mark.parametrize("first", ["", "import jax; "])
+def test_float64_however_the_package_is_entered(first):
+    """A fresh interpreter that imports a submodule directly (no public name, so no `_api`),
+    with JAX imported before the package or after it, computes in float64, and `import
+    sdlcs_jax` alone imports no JAX. Catches: the package's `__init__` without the
+    JAX_ENABLE_X64 setting ("") or without configuring a JAX already imported ("import
+    jax; "), float64 left to `_api` (loaded on first use of a public name)."""
+    import subprocess
+
+    code = f"import sys; {first}import sdlcs_jax; print('jax' in sys.modules); "
+    code += "import sdlcs_jax._lcs, jax.numpy as jnp; print(jnp.asarray(0.1).dtype, "
+    code += "'sdlcs_jax._api' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-500:]
+    assert proc.stdout == f"{bool(first)}\nfloat64 False\n"
+
+
+def test_the_public_api_loads_on_first_use():
+    """`sdlcs_jax.NAME`, `from sdlcs_jax import *` and `dir` give the API of `_api` (every
+    public name), and a name not in it is an AttributeError. Catches: a lazy `__getattr__`
+    that misses names, or a star import that gives nothing."""
+    import sdlcs_jax
+    import sdlcs_jax._api as api
+
+    public = sorted(k for k in vars(api) if not k.startswith("_"))
+    assert "verify" in public and "Plan" in public and "paper" in public
+    assert sdlcs_jax.__all__ == public
+    assert all(getattr(sdlcs_jax, k) is getattr(api, k) for k in public)
+    assert set(public) <= set(dir(sdlcs_jax))
+    star: dict = {}
+    exec("from sdlcs_jax import *", star)
+    assert {k: star[k] for k in public} == {k: getattr(api, k) for k in public}
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        sdlcs_jax.nope  # noqa: B018

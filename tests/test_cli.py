@@ -788,16 +788,40 @@ def test_solver_help_lists_the_miqp_solvers_without_cvxpy(capsys):
     assert "--solver NAME" in proc.stdout
 
 
+def test_help_and_usage_errors_import_neither_jax_nor_cvxpy():
+    """`sdlcs --help`, a command's --help and the usage errors argparse reports (exit 2) run
+    in a fresh interpreter without importing JAX, cvxpy or SciPy (the parser parses first;
+    the host devices and the work come after; `import sdlcs_jax` is light). Catches:
+    `use_host_devices` (it imports JAX) or an import of the API moved back before parsing, a
+    package `__init__` importing JAX, the parser's module importing `_checks` (SciPy)."""
+    code = "import contextlib, io, sys; from sdlcs_jax._cli import main; s = []\n"
+    code += "out, err = io.StringIO(), io.StringIO()\n"
+    code += "with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):\n"
+    for argv in (
+        ["--help"],
+        ["verify", "--help"],
+        ["verify"],
+        ["plan", "cartpole", "--delta", "2"],
+    ):
+        code += f"    s.append(main({argv!r}))\n"
+    code += "print(s, sorted({m.split('.')[0] for m in sys.modules} & {'jax', 'cvxpy', 'scipy'}))"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert (proc.returncode, proc.stdout, proc.stderr) == (0, "[0, 0, 2, 2] []\n", "")
+
+
 def test_version(capsys):
     assert main(["--version"]) == 0
     assert capsys.readouterr().out == f"sdlcs {version('sdlcs_jax')}\n"
 
 
-def test_subprocess_verify(plan_dir):
-    """Through the interpreter: the row and exit status 1 (a.json FAILs).
+def test_subprocess_verify(plan_dir, tmp_path):
+    """Through the interpreter: the row and exit status 1 (a.json FAILs), on one XLA device
+    per core (XLA_FLAGS unset: `main` asks for them before the command imports JAX).
 
-    Catches: verify exiting 0 although a plan FAILs.
+    Catches: verify exiting 0 although a plan FAILs; `use_host_devices` not called, or
+    called after the command's work has started JAX's backend (one device).
     """
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     proc = subprocess.run(
         [
             sys.executable,
@@ -808,11 +832,16 @@ def test_subprocess_verify(plan_dir):
             "--samples",
             "1000",
             "--quiet",
+            "--json",
+            str(tmp_path / "r.json"),
         ],
         capture_output=True,
         text=True,
+        env=env,
     )
     assert proc.returncode == 1, proc.stderr  # a.json FAILs
+    (result,) = json.loads((tmp_path / "r.json").read_text())["results"]
+    assert result["devices"] == (os.cpu_count() or 1)
     assert "cartpole_softwalls" in proc.stdout and "P(viol)" in proc.stdout
     assert re.search(
         r"^a\s+cartpole_softwalls\s+open_loop\s+0\.5\s+1,000\s+1\.0000", proc.stdout, re.M

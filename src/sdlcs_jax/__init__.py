@@ -1,73 +1,26 @@
 """sdlcs_jax: chance-constrained trajectory optimisation for stochastic linear complementarity
-systems, and a fast, honest JAX Monte Carlo verifier of the plans."""
+systems, and a fast, honest JAX Monte Carlo verifier of the plans.
+
+The public names load on first use (`sdlcs_jax.verify`, `from sdlcs_jax import verify`): the
+first one imports JAX and the whole API (`_api.py`), so that `import sdlcs_jax` alone, and
+`sdlcs --help`, stay light. 64-bit JAX is on however the package is entered.
+"""
 
 import importlib.metadata
+import os as _os
+import sys as _sys
+from typing import TYPE_CHECKING
 
-import jax as _jax
+# float64 in the numerical core, also where a submodule is imported directly (`from
+# sdlcs_jax._verify import verify`, before any public name): JAX reads JAX_ENABLE_X64 when it
+# is first imported; one already imported is configured here
+if "jax" in _sys.modules:
+    _sys.modules["jax"].config.update("jax_enable_x64", True)
+else:
+    _os.environ["JAX_ENABLE_X64"] = "1"
 
-_jax.config.update("jax_enable_x64", True)
-
-from . import contact as contact  # noqa: E402
-from . import lcp as lcp  # noqa: E402
-from . import paper as paper  # noqa: E402
-from . import planners as planners  # noqa: E402
-from . import systems as systems  # noqa: E402
-from ._allocation import RiskAllocation as RiskAllocation  # noqa: E402
-from ._certificate import Certificate as Certificate  # noqa: E402
-from ._certify import CertifyResult as CertifyResult  # noqa: E402
-from ._certify import certify as certify  # noqa: E402
-from ._checks import read_checks as read_checks  # noqa: E402
-from ._checks import run_checks as run_checks  # noqa: E402
-from ._cluster import check_many as check_many  # noqa: E402
-from ._cluster import verify_many as verify_many  # noqa: E402
-from ._devices import use_host_devices as use_host_devices  # noqa: E402
-from ._errors import InfeasibleError as InfeasibleError  # noqa: E402
-from ._errors import NoIncumbentError as NoIncumbentError  # noqa: E402
-from ._errors import PlanFileError as PlanFileError  # noqa: E402
-from ._errors import PlanningError as PlanningError  # noqa: E402
-from ._errors import SDLCSError as SDLCSError  # noqa: E402
-from ._errors import SolverMissingError as SolverMissingError  # noqa: E402
-from ._feedback import closed_loop_covariance as closed_loop_covariance  # noqa: E402
-from ._feedback import lqr_gains as lqr_gains  # noqa: E402
-from ._feedback import mode_dynamics as mode_dynamics  # noqa: E402
-from ._feedback import simulate_policy as simulate_policy  # noqa: E402
-from ._feedback import with_gains as with_gains  # noqa: E402
-from ._lcs import LCS as LCS  # noqa: E402
-from ._lcs import SDLCS as SDLCS  # noqa: E402
-from ._lcs import AffineModel as AffineModel  # noqa: E402
-from ._lcs import contact_modes as contact_modes  # noqa: E402
-from ._lcs import euler as euler  # noqa: E402
-from ._lcs import lcs as lcs  # noqa: E402
-from ._plan import Plan as Plan  # noqa: E402
-from ._plan import plan_from_inputs as plan_from_inputs  # noqa: E402
-from ._plan_io import load_plan as load_plan  # noqa: E402
-from ._plan_io import save_plan as save_plan  # noqa: E402
-from ._probability import clopper_pearson as clopper_pearson  # noqa: E402
-from ._probability import wilson as wilson  # noqa: E402
-from ._report import ReportEntry as ReportEntry  # noqa: E402
-from ._report import report_sampling as report_sampling  # noqa: E402
-from ._report import write_check_report as write_check_report  # noqa: E402
-from ._report import write_report as write_report  # noqa: E402
-from ._sequential import SequentialTest as SequentialTest  # noqa: E402
-from ._sequential import look_schedule as look_schedule  # noqa: E402
-from ._sequential import sequential_decision as sequential_decision  # noqa: E402
-from ._simulate import Trajectory as Trajectory  # noqa: E402
-from ._simulate import simulate as simulate  # noqa: E402
-from ._task import StateConstraint as StateConstraint  # noqa: E402
-from ._task import Task as Task  # noqa: E402
-from ._task import lower as lower  # noqa: E402
-from ._task import two_sided as two_sided  # noqa: E402
-from ._task import upper as upper  # noqa: E402
-from ._verify import NO_DELTA as NO_DELTA  # noqa: E402
-from ._verify import CheckResult as CheckResult  # noqa: E402
-from ._verify import Report as Report  # noqa: E402
-from ._verify import check as check  # noqa: E402
-from ._verify import planned_delta as planned_delta  # noqa: E402
-from ._verify import sample_key as sample_key  # noqa: E402
-from ._verify import trajectories as trajectories  # noqa: E402
-from ._verify import verify as verify  # noqa: E402
-from .paper import compare as compare  # noqa: E402
-from .planners import make_plan as make_plan  # noqa: E402
+if TYPE_CHECKING:
+    from ._api import *  # noqa: F403
 
 __version__ = importlib.metadata.version("sdlcs_jax")
 
@@ -78,4 +31,21 @@ def __getattr__(name: str):
         import importlib
 
         return importlib.import_module(f".{name}", __name__)
+    import importlib.util
+
+    if name.startswith("_") and name != "__all__":  # a private submodule: the import system's
+        raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
+    if name != "__all__" and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f".{name}", __name__)  # a subpackage: itself only
+    api = importlib.import_module("._api", __name__)  # the public API, on first use
+    public = {k: v for k, v in vars(api).items() if not k.startswith("_")}
+    if name == "__all__":
+        return sorted(public)
+    if name in public:
+        globals().update(public)
+        return public[name]
     raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__getattr__("__all__")))

@@ -37,15 +37,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ._errors import SDLCSError
+from ._limits import MAX_SAMPLES as MAX_SAMPLES  # (a checks file's limits: the CLI's)
+from ._limits import MAX_SEED as MAX_SEED
 from ._options import EVENTS, FAMILYWISE, RNGS, Events, Familywise, Rng, check_choice
 from ._sequential import FAIL, INCONCLUSIVE, PASS
 
 if TYPE_CHECKING:  # the verifier (and JAX) load only when checks run
     from ._verify import CheckResult
 
-#: Largest seed (`jax.random.key` takes a C long) and budget accepted in a checks file.
-MAX_SEED = 2**63 - 1
-MAX_SAMPLES = 10**12
 DEFAULT_BUDGET = 200_000
 VERDICTS = (PASS, FAIL, INCONCLUSIVE)
 _KEYS = {"plan", "delta", "confidence", "max_samples", "seed", "events", "rng", "expect", "note"}

@@ -50,10 +50,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    from .._devices import use_host_devices
-
-    use_host_devices()  # one XLA device per core: verify shards its samples over them
-    parser = _parser()
+    parser = _parser()  # first: --help and usage errors import neither JAX nor cvxpy
     try:
         args, extra = parser.parse_known_args(argv)
         if extra:  # reported by the command's own parser: its name and its --help
@@ -71,6 +68,11 @@ def _main(argv: list[str] | None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    from .._devices import use_host_devices
+
+    # one XLA device per core, verify shards its samples over them: before any command's work
+    # imports JAX (the flag counts only before JAX's backend starts)
+    use_host_devices()
     try:
         return {
             "plan": cmd_plan,

@@ -9,7 +9,7 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from .._checks import MAX_SAMPLES, MAX_SEED  # one definition for CLI and files
+from .._limits import MAX_SAMPLES, MAX_SEED  # one definition for CLI and files
 
 #: Exit statuses (see DESCRIPTION).
 EXIT_OK, EXIT_FAIL, EXIT_USAGE, EXIT_UNDECIDED = 0, 1, 2, 3

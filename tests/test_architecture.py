@@ -279,15 +279,17 @@ def test_nothing_in_the_project_uses_a_deprecated_home():
 
 @pytest.mark.parametrize("first", ["", "import jax; "])
 def test_float64_however_the_package_is_entered(first):
-    """A fresh interpreter that imports a submodule directly (no public name, so no `_api`),
-    with JAX imported before the package or after it, computes in float64, and `import
-    sdlcs_jax` alone imports no JAX. Catches: the package's `__init__` without the
-    JAX_ENABLE_X64 setting ("") or without configuring a JAX already imported ("import
-    jax; "), float64 left to `_api` (loaded on first use of a public name)."""
+    """A fresh interpreter that reaches a submodule (`sdlcs_jax._lcs`, imported alone on that
+    first use: no public name, so no `_api`), with JAX imported before the package or after
+    it, computes in float64, and `import sdlcs_jax` alone imports no JAX. Catches: the
+    package's `__init__` without the JAX_ENABLE_X64 setting ("") or without configuring a JAX
+    already imported ("import jax; "), float64 left to `_api` (loaded on first use of a
+    public name), a private submodule no longer reachable as an attribute (`sj._lcs`, as the
+    benchmarks use it)."""
     import subprocess
 
     code = f"import sys; {first}import sdlcs_jax; print('jax' in sys.modules); "
-    code += "import sdlcs_jax._lcs, jax.numpy as jnp; print(jnp.asarray(0.1).dtype, "
+    code += "jnp = sdlcs_jax._lcs.jnp; print(jnp.asarray(0.1).dtype, "  # a submodule, alone
     code += "'sdlcs_jax._api' in sys.modules)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-500:]

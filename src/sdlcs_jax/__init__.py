@@ -33,10 +33,14 @@ def __getattr__(name: str):
         return importlib.import_module(f".{name}", __name__)
     import importlib.util
 
-    if name.startswith("_") and name != "__all__":  # a private submodule: the import system's
+    if name == "__all__":
+        pass
+    elif name.startswith("__"):
         raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
-    if name != "__all__" and importlib.util.find_spec(f"{__name__}.{name}") is not None:
-        return importlib.import_module(f".{name}", __name__)  # a subpackage: itself only
+    elif importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f".{name}", __name__)  # a submodule: itself only
+    elif name.startswith("_"):
+        raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
     api = importlib.import_module("._api", __name__)  # the public API, on first use
     public = {k: v for k, v in vars(api).items() if not k.startswith("_")}
     if name == "__all__":

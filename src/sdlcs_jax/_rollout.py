@@ -25,7 +25,6 @@ from __future__ import annotations
 
 from functools import partial
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -46,7 +45,6 @@ from ._rollout_spec import RolloutSpec as RolloutSpec
 from ._rollout_spec import acting_channels as acting_channels
 from ._rollout_spec import make_spec as make_spec
 from ._rollout_spec import nominal_spec as nominal_spec
-from ._rollout_spec import scan_unroll as scan_unroll
 from ._rollout_spec import select_solver as select_solver
 from ._task import Task
 
@@ -118,7 +116,6 @@ def plan_arrays(task: Task, u, z, K=None, xbar=None) -> dict:
 def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
     """Roll out one block of samples; returns `Counts` (and the trajectories when `record`)."""
     lanes = BLOCK
-    unroll = 1 if record else spec.unroll  # the recorded states keep one step per iteration
     theta_n, e0, w_n, v_n = _draw(spec, key, block)
     ones = jnp.ones((lanes,), dtype=jnp.float64)
     params = {
@@ -176,8 +173,6 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         if spec.Lv.shape[1]:
             q = [_add(a, b) for a, b in zip(q, _dense_const(spec.Lv, list(vk)), strict=True)]
         sol = spec.contact.compute(spec.solver, lcp_state, jnp.stack(q))  # y: the gap
-        if unroll > 1:  # computed once, read by each consumer (not copied into the next step)
-            sol = _materialised(sol)
         lam = [sol.lam[i] for i in range(spec.nc)]
         Ax = _matvec(spec, mats, "A", xk)
         Bu = _matvec(spec, mats, "B", [uk[j] for j in range(spec.nu)]) if spec.nu else []
@@ -211,7 +206,7 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         jnp.zeros((), dtype=jnp.int32),
     )
     xs = (u, w_n, v_n, active[:-1], z) + ((dyn["K"], dyn["xbar"]) if feedback else ())
-    (xN, any_l, n_failed, agree, multi), outs = lax.scan(step, init, xs, unroll=unroll)
+    (xN, any_l, n_failed, agree, multi), outs = lax.scan(step, init, xs)
     failed = n_failed > 0
     if feedback:  # the saturation flags (N, nu, S) sit after the first two outputs
         sat_flags, outs = outs[2], outs[:2] + outs[3:]
@@ -248,14 +243,6 @@ def _block(spec: RolloutSpec, key, block, dyn, n_total, record: bool):
         return counts
     X = jnp.concatenate([outs[2], jnp.stack(xN)[None]], axis=0)  # (N+1, nx, S)
     return counts, (X, outs[3], outs[4], joint)
-
-
-def _materialised(sol):
-    """`sol` with its lam, y and result codes computed once into memory (an
-    `optimization_barrier`): XLA would otherwise copy the solve into each of their consumers
-    (the state update, the contact modes, the failure count), across the unrolled steps too."""
-    lam, y, codes = lax.optimization_barrier((sol.lam, sol.y, sol.result._value))
-    return eqx.tree_at(lambda s: (s.lam, s.y, s.result._value), sol, (lam, y, codes))
 
 
 def _event_any(spec, bad):

@@ -2,8 +2,8 @@
 
 `make_spec` builds it: the model's nominal matrices and which of their entries vary with the
 uncertain parameters (constant only where the model is verified affine in them), the noise
-factors, the constraints, the LCP solver for the system's F, and the scan's steps per
-iteration (`scan_unroll`). `nominal_spec` is the same without noise (the plan's replay).
+factors, the constraints, and the LCP solver for the system's F. `nominal_spec` is the same
+without noise (the plan's replay).
 """
 
 from __future__ import annotations
@@ -49,7 +49,6 @@ class RolloutSpec:
     acting: np.ndarray  # (nc,) bool: channels whose force enters the dynamics (C's column)
     contact: AbstractContactModel = dataclasses.field(default_factory=Exact)  # `sdlcs_jax.contact`
     rng: str = "threefry"  # the random-number generator (`_options.RNGS`, `_draw`)
-    unroll: int = 1  # steps per scan iteration of the counting rollout (`scan_unroll`)
 
     @property
     def normals_per_sample(self) -> int:
@@ -157,19 +156,7 @@ def make_spec(
         contact=contact,
         acting=acting_channels(const["C"], varying["C"]),
         rng=rng,
-        unroll=scan_unroll(solver),
     )
-
-
-def scan_unroll(solver: lcp.AbstractLCPSolver) -> int:
-    """Steps per iteration of the counting rollout's `lax.scan`: 2 for a block-triangular
-    solve (the dual manipulators: 1.3-1.4x rollouts/s with its solution behind an
-    `optimization_barrier`, benchmarks/results/rollout_step_ab.json), else 1 (the cartpole's
-    and the sliding box's steps measured 0.8-0.9x with 2). Unrolling changes which operations
-    XLA fuses, never what a step computes: the counts and the final states are bit-identical
-    (measured on every stored plan); the recording rollout (`record_block`, the replay) keeps
-    one step per iteration, so its recorded states keep their bits too."""
-    return 2 if isinstance(solver, lcp.BlockTriangular) else 1
 
 
 def acting_channels(C0: np.ndarray, varying: tuple) -> np.ndarray:

@@ -115,6 +115,9 @@ def check_plans(base, new, samples: int) -> dict:
                 rep = pkg.verify(plan, samples, seed=0, progress=False, rng=rng).to_dict()
                 # "solver": since 9afeca7 it names what was baked (the baseline's says less)
                 reports.append({k: v for k, v in rep.items() if k not in (*CLOCKS, "solver")})
+            # keys the baseline's report lacks (since 26460f5: "terminal_violations") are
+            # additions, not differences: the comparison is over the baseline's keys
+            reports[1] = {k: v for k, v in reports[1].items() if k in reports[0]}
             a, b = (json.dumps(r, sort_keys=True, default=np.asarray) for r in reports)
             out[f"{f.name}/{rng}"] = a == b
             print(f"{f.name:45s} {rng:10s} {'equal' if a == b else 'DIFFERENT'}", flush=True)

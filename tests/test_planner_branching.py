@@ -90,3 +90,20 @@ def test_the_option_reaches_the_solver_and_keeps_the_optimum(monkeypatch):
 def test_branching_is_checked():
     with pytest.raises(ValueError, match="branching"):
         plan_miqpcc(*systems.get("sliding_box", delta=0.5, horizon=3), branching="early")
+
+
+def test_state_first_is_refused_with_another_solver():
+    """`branching="state_first"` sets SCIP's branching priorities: with another solver it is
+    refused when the settings are made (naming the field and "SCIP only"), in any case of
+    the solver's name, and SCIP (any case) takes it.
+
+    Catches: the option accepted with CPLEX and silently not applied (review).
+    """
+    from sdlcs_jax.planners import MIQPSettings
+
+    for solver in ("CPLEX", "gurobi"):
+        with pytest.raises(ValueError, match=r"branching: 'state_first' is SCIP only"):
+            MIQPSettings(branching="state_first", solver=solver)
+        assert MIQPSettings(solver=solver).branching == "scip"
+    for solver in ("SCIP", "scip"):
+        assert MIQPSettings(branching="state_first", solver=solver).branching == "state_first"

@@ -283,6 +283,162 @@ def test_combined_report_takes_the_best_bound_of_all_runs(other_bound, status):
     assert [r["status"] for r in record["results"]] == ["time_limit", "time_limit", "stopped"]
 
 
+class _Scripted:
+    """A stand-in for a worker's process: its stdout is a pipe this test writes to; at
+    SIGINT it writes `on_sigint` (a JSON line or nothing) and closes the pipe (it ended)."""
+
+    def __init__(self, pid: int, job: int, on_sigint: dict | None):
+        import json
+
+        read, self.write = os.pipe()
+        self.stdout, self.pid, self.returncode = os.fdopen(read, "rb"), pid, None
+        self.line = None if on_sigint is None else json.dumps({**on_sigint, "job": job})
+
+    def send(self, message: dict, job: int) -> None:
+        import json
+
+        os.write(self.write, (json.dumps({**message, "job": job}) + "\n").encode())
+
+    def poll(self):
+        return self.returncode
+
+    def send_signal(self, sig) -> None:
+        if self.returncode is None:
+            if self.line is not None:
+                os.write(self.write, (self.line + "\n").encode())
+            os.close(self.write)
+            self.returncode = -int(sig)
+
+    def wait(self, timeout=None):
+        return self.returncode
+
+
+def _scripted(run: str, job: int, on_sigint: dict | None = None) -> _Child:
+    from sdlcs_jax.planners.miqp import _race_pool
+
+    w = _race_pool.Worker.__new__(_race_pool.Worker)
+    w.proc, w.busy, w.verbose, w.buffer, w.log = (
+        _Scripted(-job, job, on_sigint),
+        run,
+        False,
+        b"",
+        None,
+    )
+    return _Child(run, worker=w, job=job, started=0.0)
+
+
+def _close(children: list[_Child]) -> None:
+    for c in children:
+        c.worker.proc.send_signal(0)  # ended, if it had not
+        c.worker.proc.stdout.close()
+
+
+def _result(status: str, objective: float, final: float) -> dict:
+    return {"result": {"status": status, "objective": objective, "settings": {"dual_bound": final}}}
+
+
+@pytest.mark.parametrize("status, wins", [("optimal", True), ("gap_unverified", False)])
+def test_only_a_proven_gap_wins_the_race(status, wins):
+    """A run that ends "gap_unverified" (the solver said optimal, the gap read back is 1e-2,
+    not within mip_gap) does not win: the other run goes on until the limit (here already
+    reached: t0 long ago), and the race reports no winner and that it timed out; an
+    "optimal" run wins at once. Stand-in processes (pipes), no solver.
+
+    Catches: "gap_unverified" accepted as a win (the race stopped on a run that proved
+    nothing; review #3), a timed-out race not told apart from a proven one.
+    """
+    import time
+
+    from sdlcs_jax.planners.miqp._race import _wait
+
+    a = _scripted("erm", 901)
+    b = _scripted("nominal", 902, {"error": {"type": "KeyboardInterrupt", "message": "stopped"}})
+    a.worker.proc.send(_result(status, 1.0, 0.99), a.job)
+    a.worker.proc.send_signal(0)  # its job has ended: the pipe closes after its report
+    limit = None if wins else 5.0
+    settings = MIQPSettings(race=RUNS, time_limit=limit)
+    t0 = time.perf_counter() - (0.0 if wins else 1000.0)
+    try:
+        winner, timed_out = _wait([a, b], settings, t0)
+    finally:
+        _close([a, b])
+    assert (winner, timed_out) == (("erm", False) if wins else (None, True))
+    assert b.error is not None and b.error[0] == "stopped"  # stopped by the race, both times
+
+
+def test_a_race_stopped_at_its_limit_without_a_point_names_the_limit():
+    """Every run stopped at the deadline before a point (each child's KeyboardInterrupt,
+    "stopped"): `NoIncumbentError` naming the time limit, as one solve says (exit 1 with
+    "raise time_limit"), not a bare "every run failed"; where the race was not stopped at
+    its limit the same runs still read as a planning failure.
+
+    Catches: a race out of time reading as "planning failed" (review #8).
+    """
+    import time
+
+    from sdlcs_jax._errors import NoIncumbentError, PlanningError
+    from sdlcs_jax.planners.miqp._race import _wait
+
+    system, task = systems.get("cartpole_softwalls", 0.5)
+    stop = {"error": {"type": "KeyboardInterrupt", "message": "stopped"}}
+    children = [_scripted("erm", 903, stop), _scripted("nominal", 904, stop)]
+    settings = MIQPSettings(race=RUNS, time_limit=5.0)
+    try:
+        winner, timed_out = _wait(children, settings, time.perf_counter() - 1000.0)
+    finally:
+        _close(children)
+    assert winner is None and timed_out
+    with pytest.raises(NoIncumbentError, match=r"time limit \(5.0 s\).*raise time_limit"):
+        _combined(children, None, settings, 0.0, "miqpcc", system, task, timed_out=True)
+    with pytest.raises(PlanningError) as caught:
+        _combined(children, None, settings, 0.0, "miqpcc", system, task)
+    assert not isinstance(caught.value, NoIncumbentError)
+
+
+@pytest.mark.parametrize("seen_dead", [True, False])
+def test_a_worker_dead_before_its_job_is_a_crash_with_its_log(seen_dead, tmp_path):
+    """A worker process that ended before its job was written (here it exits at once,
+    saying "boom" on stderr): `RuntimeError` naming its pid and its log's tail (a crash,
+    `sdlcs`'s exit 4), whether it is seen dead before the write (`seen_dead`) or only by the
+    write itself (its stdin's broken pipe).
+
+    Catches: the `BrokenPipeError` of the worker's stdin escaping (`sdlcs` reads it as
+    "stdout closed", exit 141, no message; review #1).
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    from sdlcs_jax.planners.miqp import _race_pool
+
+    log = tempfile.TemporaryFile()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; sys.stderr.write('boom'); sys.exit(3)"],
+        stdin=subprocess.PIPE,
+        stderr=log,
+    )
+    proc.wait(timeout=30)
+    w = _race_pool.Worker.__new__(_race_pool.Worker)
+    w.busy, w.verbose, w.buffer, w.log = None, False, b"", log
+    if seen_dead:
+        w.proc = proc
+    else:  # it looks alive: only the write finds it dead
+
+        class _Lying:
+            pid, stdin = proc.pid, proc.stdin
+
+            def poll(self):
+                return None
+
+        w.proc = _Lying()  # type: ignore[assignment]
+    job = {"payload": "x" * (1 << 17)}  # more than a pipe's buffer: the write itself fails
+    message = rf"race worker {proc.pid} ended before its job" + (": boom" if seen_dead else "")
+    with pytest.raises(RuntimeError, match=message):
+        w.start(1, "erm", job)
+    proc.stdin.close()
+    log.close()
+
+
 def test_race_proves_the_stored_optimum_and_stops_the_other_run():
     """Both runs race on the cartpole: the plan is the stored proven optimum (1e-6), its gap
     is recomputed from the recorded bound, the record names the winner and both runs'

@@ -270,3 +270,43 @@ def test_an_interrupted_first_solve_ends_the_solve():
     (stage,) = plan.settings["stages"]
     assert stage["status"] == "interrupted" and plan.status == "interrupted"
     assert stage["time"] < 20
+
+
+@pytest.mark.parametrize("loop", [{"sigma_x": "modes"}, {"feedback": "lqr"}])
+def test_an_interrupted_solve_ends_a_fixed_point(loop, monkeypatch):
+    """The same SIGINT (SCIP's "interrupted", Python never sees it) inside the first solve of
+    `sigma_x="modes"` / `feedback="lqr"`: `KeyboardInterrupt`, and no second SCIP solve
+    starts (one `solve_miqp` call in all).
+
+    Catches: the fixed point's loop not looking at the status and re-planning after a Ctrl-C
+    (review #2: `sigma_x_solve_times` showed more solves after the SIGINT).
+    """
+    import os
+    import signal
+
+    from sdlcs_jax.planners import plan_miqpcc
+    from sdlcs_jax.planners.miqp import _replan
+
+    system, task = systems.get("sliding_box", delta=0.5)
+    sent, stray, calls = [], [], []
+    real = _replan.solve_miqp
+
+    def counted(*args, **kwargs):
+        calls.append(kwargs.get("Sigma_x") is None)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(_replan, "solve_miqp", counted)
+
+    def progress(p) -> None:
+        if not sent and np.isfinite(p.incumbent):
+            sent.append(p.elapsed)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    old = signal.signal(signal.SIGINT, lambda *_: stray.append(1))
+    try:
+        with pytest.raises(KeyboardInterrupt, match="interrupted"):
+            plan_miqpcc(system, task, time_limit=40, warm_start_time=20, progress=progress, **loop)
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert sent and not stray
+    assert calls == [True]  # the paper's first plan only: no re-plan after the interrupt

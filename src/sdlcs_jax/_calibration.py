@@ -306,7 +306,7 @@ class Replanner:
         name where the planner found no plan."""
         from ._errors import InfeasibleError, NoIncumbentError
         from .planners import MIQPSettings
-        from .planners.miqp import solve_miqp
+        from .planners.miqp import raise_if_interrupted, solve_miqp
 
         fixed = self.best_fixed(allocation, candidates, input_backoff)
         if self.replan == "modes" and fixed is not None:
@@ -326,6 +326,7 @@ class Replanner:
             if fixed is not None:
                 return self._policy(fixed), "modes"
             return None, type(exc).__name__
+        raise_if_interrupted(plan, "certify")  # no further re-plan after a Ctrl-C
         plan = plan.replace(risk_allocation=allocation)
         if fixed is not None and fixed.objective < plan.objective:
             plan, how = fixed, "modes"

@@ -9,6 +9,11 @@ from pathlib import Path
 
 from ._common import EXIT_FAIL, UsageError, fmt_p, output_ready, write_or_fail
 
+#: `sdlcs plan` stopped by Ctrl-C (SIGINT): 128 + 2, as a shell reports a process killed by
+#: SIGINT; never 0 nor a verdict's status. The interrupted plan, where the solver had one, is
+#: written (its status says "interrupted").
+EXIT_INTERRUPTED = 130
+
 
 def _task_options(args) -> dict:
     opts = {}
@@ -68,11 +73,22 @@ def cmd_plan(args) -> int:
         _ProgressLine.close(args)
         print(f"sdlcs plan: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
+    except KeyboardInterrupt:  # before a point, or between the solves of a fixed point
+        _ProgressLine.close(args)
+        print("sdlcs plan: interrupted (SIGINT) without a plan; none written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except ValueError as exc:  # a setting the option types above do not catch
         raise UsageError(str(exc)) from None
     finally:
         _ProgressLine.close(args)
     write_or_fail(save_plan, plan, args.output)
+    if plan.status == "interrupted":  # SCIP took the Ctrl-C itself and returned its point
+        print(
+            f"sdlcs plan: interrupted (SIGINT); the plan so far written to {args.output} "
+            f"(status=interrupted objective={plan.objective:.6g} gap={plan.gap:.2g})",
+            file=sys.stderr,
+        )
+        return EXIT_INTERRUPTED
     if not args.quiet:
         print(
             f"{args.output}: {plan.method} {args.system} delta={task.delta} "
@@ -119,6 +135,11 @@ def _check_solver(args) -> None:
     try:
         check_solver(args.solver)
     except SolverMissingError as exc:
+        if str(args.solver).upper() == "SCIP":  # the default: the environment, not an argument
+            raise UsageError(
+                f"the default solver SCIP is not installed: pip install pyscipopt ({exc}; or "
+                "name an installed one with --solver)"
+            ) from None
         raise UsageError(f"argument --solver: {exc}") from None
 
 

@@ -13,6 +13,7 @@ from .._options import CONTACT_FORMS, METHODS, Contact, Method
 from .._plan import Plan
 from .._plan_io import save_plan
 from ..planners import make_plan, plan_miqpcc
+from ..planners.miqp import raise_if_interrupted
 from ._tables import LCP_VARIANT_TASK, paper_settings, plan_filename
 
 __all__ = ["make_paper_plan", "paper_plans", "write_paper_plans"]
@@ -59,7 +60,8 @@ def paper_plans(
         if not chain:
             for delta in deltas:
                 system, task = systems.get(name, delta, **task_options)
-                yield name, delta, plan_miqpcc(system, task, time_limit=time_limit, **options)
+                plan = plan_miqpcc(system, task, time_limit=time_limit, **options)
+                yield name, delta, raise_if_interrupted(plan, "paper_plans")
             continue
         plans: dict[float, Plan] = {}
         previous = None
@@ -67,7 +69,8 @@ def paper_plans(
             system, task = systems.get(name, delta, **task_options)
             start = previous if previous is not None else options.get("warm_start", True)
             kwargs = {**options, "warm_start": start}
-            previous = plans[delta] = plan_miqpcc(system, task, time_limit=time_limit, **kwargs)
+            plan = plan_miqpcc(system, task, time_limit=time_limit, **kwargs)
+            previous = plans[delta] = raise_if_interrupted(plan, "paper_plans")
         for delta in deltas:
             yield name, delta, plans[delta]
 
@@ -81,14 +84,17 @@ def make_paper_plan(
     contact: Contact = "paper",
 ) -> Plan:
     """Plan one entry of the paper's table (the nominal plan and the baselines at the task of
-    the paper's largest Delta; the nominal plan does not depend on Delta)."""
+    the paper's largest Delta; the nominal plan does not depend on Delta). A solve interrupted
+    (SIGINT) raises `KeyboardInterrupt`, so that the next entry's solve does not start."""
     options: dict[str, Any] = LCP_VARIANT_TASK.get(system_name, {}) if contact == "lcp" else {}
     if method == "miqpcc":
         system, task = systems.get(system_name, value, **options)
-        return make_plan(system, task, "miqpcc", time_limit=time_limit, contact=contact)
+        plan = make_plan(system, task, "miqpcc", time_limit=time_limit, contact=contact)
+        return raise_if_interrupted(plan, "make_paper_plan")
     if method == "nominal":
         system, task = systems.get(system_name, **options)
-        return make_plan(system, task, "nominal", time_limit=time_limit, contact=contact)
+        plan = make_plan(system, task, "nominal", time_limit=time_limit, contact=contact)
+        return raise_if_interrupted(plan, "make_paper_plan")
     system, task = systems.get(system_name)
     if method == "erm":
         return make_plan(system, task, "erm", beta=value)

@@ -171,6 +171,11 @@ class MIQPSettings(eqx.Module):
         check_choice("first_point", self.first_point, FIRST_POINTS)
         check_choice("formulation", self.formulation, FORMULATIONS)
         check_choice("branching", self.branching, BRANCHINGS)
+        if self.branching != "scip" and str(self.solver).upper() != "SCIP":  # else ignored
+            raise ValueError(
+                f"branching: {self.branching!r} is SCIP only (branching priorities); expected "
+                f"'scip' with solver {self.solver!r}"
+            )
         if not isinstance(self.mode_counts, (bool, np.bool_, str)):  # 0 / 1 would pass the check
             raise TypeError(f"mode_counts: expected one of {MODE_COUNTS}, got {self.mode_counts!r}")
         check_choice("mode_counts", self.mode_counts, MODE_COUNTS)

@@ -36,6 +36,7 @@ from ._scip import Progress as Progress
 from ._solvers import MIQP_SOLVERS as MIQP_SOLVERS
 from ._solvers import SolveInfo as SolveInfo
 from ._solvers import check_solver as check_solver
+from ._solvers import raise_if_interrupted as raise_if_interrupted
 from ._solvers import relative_gap as relative_gap
 from ._solvers import solve as solve
 from ._strategy import backed_off as backed_off

@@ -10,8 +10,9 @@ seconds, once; `_race_pool.py`); `shutdown_race_workers` ends them, and they end
 process. The parent:
 
 - stops the race (SIGINT: SCIP ends its solve and the child still reports its point; SIGKILL
-  after `GRACE` seconds) as soon as one run proves its point within `mip_gap`, or the best
-  incumbent of all runs is within `mip_gap` of the best bound of all runs;
+  after `GRACE` seconds) as soon as one run proves its point within `mip_gap` (status
+  "optimal"; "gap_unverified" proves nothing), or the best incumbent of all runs is within
+  `mip_gap` of the best bound of all runs;
 - stops it at the time limit (each run has the MIQP's `time_limit`; the parent's own clock
   allows `time_limit + SLACK` seconds for start-up, the first point and the tightening);
 - on its way out, whatever happened (a proof, the limit, a `KeyboardInterrupt`, an error),
@@ -148,7 +149,8 @@ def race_miqp(
 
     Raises:
         InfeasibleError: a run proved the MIQPCC infeasible.
-        NoIncumbentError: no run found a point (each reached the limit without one).
+        NoIncumbentError: no run found a point (each reached the limit without one, or the
+            race was stopped at its time limit before any run had one).
         PlanningError: every run failed otherwise (the message lists each run's failure).
     """
     runs: tuple[RaceRun, ...] = tuple(settings.race)
@@ -182,22 +184,35 @@ def race_miqp(
         ]
         for child in children:
             child.worker.start(child.job, child.run, jobs[child.run])
-        winner = _wait(children, settings, t0)
+        winner, timed_out = _wait(children, settings, t0)
     finally:
         _release(children)
     return _combined(
-        children, winner, settings, t0, method, plan_system or system, plan_task or task
+        children,
+        winner,
+        settings,
+        t0,
+        method,
+        plan_system or system,
+        plan_task or task,
+        timed_out=timed_out,
     )
 
 
-def _wait(children: list[_Child], settings, t0: float) -> str | None:
+def _wait(children: list[_Child], settings, t0: float) -> tuple[str | None, bool]:
     """Read the children's reports until every one has ended; stop them at the first proof
-    or the limit. Returns the run that proved first (None: no proof)."""
+    or the limit. Returns the run that proved first (None: no proof) and whether the race
+    was stopped at its time limit.
+
+    A run wins only with status "optimal" (its gap proven within `mip_gap`), not
+    "gap_unverified" (the solver said so, the gap read back does not prove it); the joint
+    check (best incumbent against the best bound of all runs) stops the race too."""
     limit = settings.time_limit
     deadline = None if limit is None else t0 + limit + SLACK + 2 * settings.first_point_time
     mip_gap = settings.mip_gap
     winner: str | None = None
     stopping: float | None = None
+    timed_out = False
     sel = selectors.DefaultSelector()
     for child in children:
         assert child.worker.proc.stdout is not None
@@ -232,7 +247,7 @@ def _wait(children: list[_Child], settings, t0: float) -> str | None:
                     continue
                 if "result" in message:
                     child.result = message["result"]
-                    if winner is None and child.result["status"] in ("optimal", UNVERIFIED):
+                    if winner is None and child.result["status"] == "optimal":
                         winner = child.run
                 elif "error" in message:
                     e = message["error"]
@@ -257,6 +272,7 @@ def _wait(children: list[_Child], settings, t0: float) -> str | None:
             proven = winner is not None or relative_gap(incumbent, max(bound, 0.0)) <= mip_gap
             infeasible = any(c.error and c.error[0] == "InfeasibleError" for c in children)
             if proven or infeasible or (deadline is not None and now >= deadline):
+                timed_out = not (proven or infeasible)
                 stopping = now
                 for child in children:
                     if child.open:
@@ -268,7 +284,7 @@ def _wait(children: list[_Child], settings, t0: float) -> str | None:
                     child.killed = True
                     child.worker.signal(signal.SIGKILL)
     sel.close()
-    return winner
+    return winner, timed_out
 
 
 def _incumbent(child: _Child) -> float:
@@ -296,12 +312,20 @@ _PLANNING_ERRORS = frozenset(
 )
 
 
-def _failure(children: list[_Child]) -> Exception:
+def _failure(children: list[_Child], limit: float | None = None) -> Exception:
+    """Why every run failed. `limit`: the race was stopped at this time limit, where a run
+    stopped without a point is no failure of planning but of time (`NoIncumbentError`, as
+    for one solve)."""
     errors = [c.error for c in children if c.error is not None]
     lines = "; ".join(f"{c.run}: {c.error[0]}: {c.error[1]}" for c in children if c.error)
     kinds = {e[0] for e in errors}
     if kinds == {"NoIncumbentError"}:
         return NoIncumbentError(f"race: no run found a feasible point ({lines})")
+    if limit is not None and errors and kinds <= {"NoIncumbentError", "stopped"}:
+        return NoIncumbentError(
+            f"race: reached the time limit ({limit} s) without a feasible point in any run; "
+            f"raise time_limit ({lines})"
+        )
     if not kinds <= _PLANNING_ERRORS:
         return RuntimeError(f"race: every run failed, not by a planning outcome ({lines})")
     return PlanningError(f"race: every run failed ({lines})")
@@ -315,6 +339,8 @@ def _combined(
     method: str,
     system: SDLCS,
     task: Task,
+    *,
+    timed_out: bool = False,
 ) -> Plan:
     infeasible = [c for c in children if c.error and c.error[0] == "InfeasibleError"]
     if infeasible:
@@ -323,7 +349,7 @@ def _combined(
         raise InfeasibleError(f"race (run {c.run}): {c.error[1]}", diagnosis=c.error[2])
     done = [c for c in children if c.result is not None]
     if not done:
-        raise _failure(children)
+        raise _failure(children, settings.time_limit if timed_out else None)
     best = min(done, key=lambda c: float(c.result["objective"]))  # type: ignore[index]
     r = best.result
     assert r is not None

@@ -60,13 +60,26 @@ class Worker:
         return self.proc.poll() is None
 
     def start(self, ident: int, run: str, job: dict[str, Any]) -> None:
+        """Send the job. A worker that has ended is a crash (`RuntimeError` with its log's
+        tail), not the `BrokenPipeError` of its stdin, which `sdlcs` reads as "stdout
+        closed" (141)."""
+        if not self.alive:
+            self._ended_before_job(self.log_tail())
         if self.log is not None:  # the log of this job only (its tail names a crash)
             self.log.seek(0)
             self.log.truncate()
         self.busy, self.buffer = run, b""
         assert self.proc.stdin is not None
-        self.proc.stdin.write((json.dumps({**job, "job": ident}) + "\n").encode())
-        self.proc.stdin.flush()
+        try:
+            self.proc.stdin.write((json.dumps({**job, "job": ident}) + "\n").encode())
+            self.proc.stdin.flush()
+        except (BrokenPipeError, ConnectionResetError):  # it ended since the check above
+            self._ended_before_job(self.log_tail())
+
+    def _ended_before_job(self, tail: str):
+        raise RuntimeError(
+            f"race worker {self.proc.pid} ended before its job" + (f": {tail}" if tail else "")
+        )
 
     def messages(self, chunk: bytes, ident: int) -> list[dict[str, Any]]:
         self.buffer += chunk

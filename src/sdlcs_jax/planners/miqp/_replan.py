@@ -16,6 +16,7 @@ from ..._lcs import SDLCS
 from ..._plan import Plan
 from ..._task import Task
 from .._miqpcc import MIQPSettings
+from ._solvers import raise_if_interrupted
 from ._strategy import solve_miqp
 
 __all__ = ["solve_along_modes", "solve_with_feedback"]
@@ -27,13 +28,16 @@ def solve_along_modes(system: SDLCS, task: Task, settings: MIQPSettings, iterati
 
     Raises:
         PlanningError: the modes have not settled in `iterations` re-plans.
+        KeyboardInterrupt: a solve was interrupted (SIGINT): no further solve starts.
     """
-    plans = [solve_miqp(system, task, settings, method="miqpcc")]
+    what = "sigma_x='modes'"
+    plans = [raise_if_interrupted(solve_miqp(system, task, settings, method="miqpcc"), what)]
     for iteration in range(1, iterations + 1):
         Sx, fallback = propagate_covariance_along_modes(
             system, task, plans[-1].z, return_fallback=True
         )
-        plans.append(solve_miqp(system, task, settings, method="miqpcc", Sigma_x=Sx))
+        plan = solve_miqp(system, task, settings, method="miqpcc", Sigma_x=Sx)
+        plans.append(raise_if_interrupted(plan, what))
         if np.array_equal(plans[-1].z, plans[-2].z):
             times = [float(p.solve_time) for p in plans]
             record = {
@@ -84,6 +88,8 @@ def solve_with_feedback(
     of $C\lambda$ and $F\lambda$ (`closed_loop_covariance(forces=...)`). Under "planned" the
     loop stops when the modes repeat, so the returned plan's back-offs were computed at the
     previous plan's forces, not its own (the forces are not part of the fixed point).
+
+    A solve interrupted (SIGINT) raises `KeyboardInterrupt`: no further solve starts.
     """
     import warnings
 
@@ -96,7 +102,8 @@ def solve_with_feedback(
     if not 0 < risk < 0.5:
         raise ValueError(f"feedback_input_risk: expected a probability in (0, 0.5), got {risk!r}")
     multiplier = float(norm.isf(risk))
-    plans = [solve_miqp(system, task, settings, method="miqpcc")]
+    what = "feedback='lqr'"
+    plans = [raise_if_interrupted(solve_miqp(system, task, settings, method="miqpcc"), what)]
     stopped = "iteration limit"
     cl = None
     for _ in range(iterations):
@@ -104,16 +111,15 @@ def solve_with_feedback(
         lam = np.asarray(plans[-1].lam) if forces == "planned" else None
         cl = closed_loop_covariance(system, task, plans[-1].z, K, forces=lam)
         sd_u = np.sqrt(np.clip(np.diagonal(cl.Sigma_u, axis1=1, axis2=2), 0.0, None))
-        plans.append(
-            solve_miqp(
-                system,
-                task,
-                settings,
-                method="miqpcc",
-                Sigma_x=cl.Sigma_x,
-                input_backoff=multiplier * sd_u,
-            )
+        plan = solve_miqp(
+            system,
+            task,
+            settings,
+            method="miqpcc",
+            Sigma_x=cl.Sigma_x,
+            input_backoff=multiplier * sd_u,
         )
+        plans.append(raise_if_interrupted(plan, what))
         if np.array_equal(plans[-1].z, plans[-2].z):
             stopped = "modes repeated"
             break

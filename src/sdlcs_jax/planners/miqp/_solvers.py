@@ -26,6 +26,7 @@ __all__ = [
     "UNVERIFIED",
     "SolveInfo",
     "check_solver",
+    "raise_if_interrupted",
     "relative_gap",
     "scip_status",
     "solve",
@@ -137,6 +138,16 @@ def relative_gap(primal: float, dual: float) -> float:
 #: solver's; after the polish the returned point can cost a little more than the solver's
 #: own incumbent (whose big-M rows leak within the integrality tolerance)
 UNVERIFIED = "gap_unverified"
+
+
+def raise_if_interrupted(plan, what: str):
+    """`plan`, unless its status is "interrupted" (SCIP took a SIGINT, Ctrl-C, itself and
+    returned its point): then `KeyboardInterrupt`, so that a caller solving several MIQPs in a
+    row (`sigma_x="modes"`, `feedback="lqr"`, compare, paper-plans) stops instead of starting
+    the next solve. `what` names the caller in the message."""
+    if plan.status == "interrupted":
+        raise KeyboardInterrupt(f"{what}: interrupted (SIGINT) during a solve")
+    return plan
 
 
 def _scip_finite(value: float) -> float:

@@ -15,12 +15,7 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 
 #: (importing module, imported or reached dotted name) pairs that may cross a package's
 #: privacy, each with its reason. Every other crossing so far had a public route.
-ALLOWED: dict[tuple[str, str], str] = {
-    ("sdlcs_jax.cartpole_nonlinear", "sdlcs_jax._rollout._draw"): (
-        "the nonlinear physics draws the verifier's own samples; _rollout.py is being split "
-        "this session by its owner, who gives the draws a public name in its new home"
-    ),
-}
+ALLOWED: dict[tuple[str, str], str] = {}
 
 
 def _private(part: str) -> bool:
@@ -277,23 +272,32 @@ def test_nothing_in_the_project_uses_a_deprecated_home():
     assert found == []
 
 
+@pytest.mark.parametrize("user", [None, "0"])
 @pytest.mark.parametrize("first", ["", "import jax; "])
-def test_float64_however_the_package_is_entered(first):
+def test_float64_however_the_package_is_entered(first, user):
     """A fresh interpreter that reaches a submodule (`sdlcs_jax._lcs`, imported alone on that
     first use: no public name, so no `_api`), with JAX imported before the package or after
-    it, computes in float64, and `import sdlcs_jax` alone imports no JAX. Catches: the
-    package's `__init__` without the JAX_ENABLE_X64 setting ("") or without configuring a JAX
-    already imported ("import jax; "), float64 left to `_api` (loaded on first use of a
-    public name), a private submodule no longer reachable as an attribute (`sj._lcs`, as the
-    benchmarks use it)."""
+    it, computes in float64, also where the user exported JAX_ENABLE_X64=0; `import
+    sdlcs_jax` alone imports no JAX; and the environment is left as the user had it, after
+    the API is loaded too (children inherit nothing from the package). Catches: the
+    package's `__init__` without its hook on the first `import jax` ("") or without
+    configuring a JAX already imported ("import jax; "), float64 left to `_api` (loaded on
+    first use of a public name), float64 by JAX_ENABLE_X64=1 in os.environ (left set, or the
+    user's 0 overridden), a private submodule no longer reachable as an attribute (`sj._lcs`,
+    as the benchmarks use it)."""
+    import os
     import subprocess
 
-    code = f"import sys; {first}import sdlcs_jax; print('jax' in sys.modules); "
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}  # not the parent's
+    if user is not None:
+        env["JAX_ENABLE_X64"] = user
+    code = f"import os, sys; {first}import sdlcs_jax; print('jax' in sys.modules); "
     code += "jnp = sdlcs_jax._lcs.jnp; print(jnp.asarray(0.1).dtype, "  # a submodule, alone
-    code += "'sdlcs_jax._api' in sys.modules)"
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    code += "'sdlcs_jax._api' in sys.modules); sdlcs_jax.verify; "
+    code += "print(jnp.asarray(0.1).dtype, os.environ.get('JAX_ENABLE_X64'))"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert proc.returncode == 0, proc.stderr[-500:]
-    assert proc.stdout == f"{bool(first)}\nfloat64 False\n"
+    assert proc.stdout == f"{bool(first)}\nfloat64 False\nfloat64 {user}\n"
 
 
 def test_the_public_api_loads_on_first_use():

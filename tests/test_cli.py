@@ -618,9 +618,35 @@ def test_plan_formulation_and_mode_counts_reach_the_planner(tmp_path, monkeypatc
     assert main(argv) == 1
     assert seen[0]["formulation"] == "hull" and seen[0]["mode_counts"] is True
     assert "formulation" not in seen[1] and "mode_counts" not in seen[1]
-    assert main([*argv, "--formulation", "auto", "--mode-counts", "auto"]) == 1
+    assert main([*argv, "--formulation", "auto", "--mode-counts-auto"]) == 1
     assert seen[2]["formulation"] == "auto" and seen[2]["mode_counts"] == "auto"
-    assert main([*argv, "--mode-counts", "yes"]) == 2  # 'auto' or nothing
+    assert main([*argv, "--mode-counts", "--mode-counts-auto"]) == 2  # one or the other
+    assert len(seen) == 3  # refused by the parser: no planner made
+
+
+def test_plan_mode_counts_is_a_flag_before_the_system():
+    """`--mode-counts` takes no value: the system after it is the positional one, and with
+    `--mode-counts-auto` it is a usage error. Catches: `--mode-counts` with an optional value
+    (nargs="?" swallowing "sliding_box"), the two flags not exclusive."""
+    from sdlcs_jax._cli import _parser
+
+    args = _parser().parse_args(
+        ["plan", "--mode-counts", "sliding_box", "--delta", "0.1", "-o", "x.json"]
+    )
+    assert (args.system, args.mode_counts) == ("sliding_box", True)
+    args = _parser().parse_args(
+        ["plan", "--mode-counts-auto", "sliding_box", "--delta", "0.1", "-o", "x.json"]
+    )
+    assert (args.system, args.mode_counts) == ("sliding_box", "auto")
+    assert (
+        _parser().parse_args(["plan", "sliding_box", "--delta", "0.1", "-o", "x"]).mode_counts
+        is False
+    )
+    with pytest.raises(SystemExit) as exc:
+        _parser().parse_args(
+            ["plan", "sliding_box", "-o", "x", "--mode-counts", "--mode-counts-auto"]
+        )
+    assert exc.value.code == 2
 
 
 def test_plan_quiet_prints_nothing(capsys, tmp_path):
@@ -804,6 +830,44 @@ def test_closed_stdout_exits_as_sigpipe(unbuffered):
     finally:
         os.close(write_end)
     assert (proc.returncode, proc.stderr) == (141, "")
+
+
+def test_a_broken_pipe_not_on_stdout_is_a_crash():
+    """A BrokenPipeError from another pipe (a worker's stdin, a socket) while stdout is open:
+    a crash, one line on stderr, status 4, and stdout still written after it. Catches: every
+    BrokenPipeError taken for a closed stdout (status 141, the later output lost)."""
+    code = (
+        "import sys, sdlcs_jax._cli as c, sdlcs_jax._devices as d; "
+        "d.use_host_devices = lambda *a, **k: None; "
+        "c.cmd_systems = lambda a: (_ for _ in ()).throw(BrokenPipeError(32, 'Broken pipe')); "
+        "print('status', c.main(['systems']), file=sys.stderr); print('kept')"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.stdout == "kept\n", proc.stderr
+    lines = proc.stderr.splitlines()
+    assert lines[-1] == "status 4" and len(lines) == 2, proc.stderr
+    assert lines[0].startswith("sdlcs systems: internal error: BrokenPipeError"), lines
+
+
+def test_closed_stdout_keeps_the_json_file(tmp_path):
+    """`sdlcs verify ... --json F | head -0`: the samples' file is written before the table
+    meets the closed pipe (status 141). Catches: the table printed before the file is
+    written (the BrokenPipeError ends the command first: no file)."""
+    out = tmp_path / "v.json"
+    plan = STORED / "cartpole_softwalls_miqpcc_d0.02.json"
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the table's first line meets the pipe
+    try:
+        argv = ["verify", str(plan), "--samples", "2000", "--json", str(out)]
+        proc = subprocess.run(
+            [str(_sdlcs()), *argv], stdout=write_end, stderr=subprocess.PIPE, text=True, env=env
+        )
+    finally:
+        os.close(write_end)
+    assert (proc.returncode, proc.stderr) == (141, "")
+    document = json.loads(out.read_text())
+    assert document["samples"] == 2000 and len(document["results"]) == 1, document
 
 
 def test_solver_help_lists_the_miqp_solvers_without_cvxpy(capsys):

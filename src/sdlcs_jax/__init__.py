@@ -7,17 +7,44 @@ first one imports JAX and the whole API (`_api.py`), so that `import sdlcs_jax` 
 """
 
 import importlib.metadata
-import os as _os
 import sys as _sys
 from typing import TYPE_CHECKING
 
 # float64 in the numerical core, also where a submodule is imported directly (`from
-# sdlcs_jax._verify import verify`, before any public name): JAX reads JAX_ENABLE_X64 when it
-# is first imported; one already imported is configured here
+# sdlcs_jax._verify import verify`, before any public name): a JAX already imported is
+# configured here; otherwise the first `import jax` in this process (ours or anyone's) is
+# configured as soon as it has run (`_X64OnImport`). No environment variable is set, so child
+# processes inherit nothing from this package (docs/architecture.md).
+
+
+class _X64OnImport:
+    """A `sys.meta_path` finder for "jax" only: the spec the other finders give, with a
+    loader that turns 64-bit on once the module has run; it removes itself on first use."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != "jax":
+            return None
+        if self in _sys.meta_path:
+            _sys.meta_path.remove(self)
+        import importlib.util
+
+        spec = importlib.util.find_spec("jax")  # the other finders (this one is gone)
+        exec_module = getattr(spec.loader, "exec_module", None) if spec else None
+        if exec_module is None:
+            return spec
+
+        def exec_then_x64(module, _exec=exec_module):
+            _exec(module)
+            module.config.update("jax_enable_x64", True)
+
+        spec.loader.exec_module = exec_then_x64  # this spec's loader object only
+        return spec
+
+
 if "jax" in _sys.modules:
     _sys.modules["jax"].config.update("jax_enable_x64", True)
-else:
-    _os.environ["JAX_ENABLE_X64"] = "1"
+elif not any(isinstance(f, _X64OnImport) for f in _sys.meta_path):
+    _sys.meta_path.insert(0, _X64OnImport())
 
 if TYPE_CHECKING:
     from ._api import *  # noqa: F403
@@ -33,21 +60,21 @@ def __getattr__(name: str):
         return importlib.import_module(f".{name}", __name__)
     import importlib.util
 
-    if name == "__all__":
-        pass
-    elif name.startswith("__"):
+    if name.startswith("__") and name != "__all__":
         raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
-    elif importlib.util.find_spec(f"{__name__}.{name}") is not None:
-        return importlib.import_module(f".{name}", __name__)  # a submodule: itself only
-    elif name.startswith("_"):
+    if name.startswith("_") and name != "__all__":  # a private submodule: itself only
+        if importlib.util.find_spec(f"{__name__}.{name}") is not None:
+            return importlib.import_module(f".{name}", __name__)
         raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
     api = importlib.import_module("._api", __name__)  # the public API, on first use
     public = {k: v for k, v in vars(api).items() if not k.startswith("_")}
     if name == "__all__":
         return sorted(public)
-    if name in public:
+    if name in public:  # the public names first
         globals().update(public)
         return public[name]
+    if importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        return importlib.import_module(f".{name}", __name__)  # a public submodule
     raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
 
 

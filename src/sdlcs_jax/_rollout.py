@@ -66,7 +66,7 @@ def block_key(key, block):
     return lax.cond(hi == 0, lambda: k, lambda: jax.random.fold_in(k, hi))
 
 
-def _draw(spec: RolloutSpec, key, block):
+def draw_normals(spec: RolloutSpec, key, block):
     """All normals of a block, split into parameters, x0, w and v (sample axis last).
 
     threefry: from `block_key(key, block)`. splitmix64: SplitMix64 outputs
@@ -88,6 +88,9 @@ def _draw(spec: RolloutSpec, key, block):
     e0 = n[nu_ : nu_ + r0]
     rest = n[nu_ + r0 :].reshape(N, rw + rv, lanes)
     return theta, e0, rest[:, :rw], rest[:, rw:]
+
+
+_draw = draw_normals  # the old name (the tests and benchmarks use it)
 
 
 def plan_arrays(task: Task, u, z, K=None, xbar=None) -> dict:

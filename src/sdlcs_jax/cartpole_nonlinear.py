@@ -140,7 +140,7 @@ class NonlinearResult:
 
 @partial(jax.jit, static_argnums=(0, 4, 7))
 def _block(spec, key, block, dyn, substeps, fixed, dt, physics):
-    theta_n, e0, w_n, v_n = _rollout._draw(spec, key, block)
+    theta_n, e0, w_n, v_n = _rollout.draw_normals(spec, key, block)
     lanes = theta_n.shape[-1]
     params = dict(fixed)
     for j, name in enumerate(spec.unc_names):

@@ -42,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # here, not in the interpreter's final flush, which cannot be caught
         return status
     except BrokenPipeError:  # stdout closed early (`sdlcs systems | head -1`): no message
+        # (from _main only where stdout is the broken stream: another pipe's is a crash)
         # Python's recipe (library/signal, "Note on SIGPIPE"): what is left in the buffer goes
         # to devnull, so that the flush at exit does not raise again
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -83,12 +84,12 @@ def _main(argv: list[str] | None) -> int:
             "systems": cmd_systems,
             "paper-plans": cmd_paper_plans,
         }[args.command](args)
-    except BrokenPipeError:
-        raise  # not a crash: main ends as a process killed by SIGPIPE would
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except Exception as exc:  # a crash: its own status, never a verdict's
+        if isinstance(exc, BrokenPipeError) and stdout_broken():
+            raise  # not a crash: main ends as a process killed by SIGPIPE would
         if getattr(args, "verbose", False):
             import traceback
 
@@ -103,6 +104,26 @@ def _main(argv: list[str] | None) -> int:
 
 
 # --- helpers -------------------------------------------------------------------------------
+
+
+def stdout_broken() -> bool:
+    """Whether stdout is the broken stream: its flush fails with EPIPE, or (nothing left to
+    flush) its file is a pipe whose reader has gone (poll reports POLLERR). False where it
+    cannot tell (no file descriptor, no poll): a BrokenPipeError is then a crash."""
+    import errno
+
+    try:
+        sys.stdout.flush()
+    except OSError as exc:
+        return exc.errno == errno.EPIPE
+    try:
+        import select
+
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & select.POLLERR for _, events in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is both
+        return False
 
 
 def _subparsers(parser) -> dict:

@@ -79,13 +79,6 @@ with --verbose, which every command takes); 141 stdout closed before all was wri
 """
 
 
-def _mode_counts_arg(text: str) -> str:
-    """`--mode-counts auto` (the bare flag is True)."""
-    if text != "auto":
-        raise argparse.ArgumentTypeError(f"expected 'auto' or nothing, got {text!r}")
-    return text
-
-
 def parser() -> argparse.ArgumentParser:
     fmt = argparse.RawDescriptionHelpFormatter
     p = Parser(
@@ -216,17 +209,24 @@ def parser() -> argparse.ArgumentParser:
         "slows the dual manipulators) or auto (hull where the contact rows do not depend on "
         "the states, the sliding box; big_m elsewhere); miqpcc, nominal; docs/planner.md",
     )
-    pl.add_argument(
+    counts = pl.add_mutually_exclusive_group()
+    counts.add_argument(
         "--mode-counts",
-        nargs="?",
+        action="store_const",
         const=True,
         default=False,
-        type=_mode_counts_arg,
-        metavar="auto",
+        dest="mode_counts",
         help="add one integer per contact channel, its count of active steps (with "
         "--formulation hull bounded from the first incumbent's cost before the solve); "
-        "SCIP's presolve off; '--mode-counts auto': only where the hull is taken "
-        "(miqpcc, nominal; docs/planner.md)",
+        "SCIP's presolve off (miqpcc, nominal; docs/planner.md)",
+    )
+    counts.add_argument(
+        "--mode-counts-auto",
+        action="store_const",
+        const="auto",
+        dest="mode_counts",
+        help="--mode-counts only where the hull is taken (with --formulation auto: the "
+        "sliding box)",
     )
     pl.add_argument(
         "--branching",

@@ -92,14 +92,23 @@ def cmd_check(args) -> int:
         "expected",
         "",
     ]
-    print(table(rows, header))
-    used = sorted({o.result.rng for o in outcomes})
-    if used != ["threefry"]:
-        print(f"Random numbers: {', '.join(used)} (docs/generators.md); the default is threefry.")
     matched = sum(o.as_expected for o in outcomes)
     contradictions = sum(o.contradicts for o in outcomes)
     undecided = len(outcomes) - matched - contradictions
     bound = family_error_bound(outcomes)
+    # the files first: a stdout closed early (`| head`) loses no sampling
+    if args.json_out:
+        document = check_document(
+            path, outcomes, familywise=args.familywise, family_error_bound=bound
+        )
+        write_or_fail(write_document, args.json_out, document)
+    report_file = (
+        _write_check_report(args.report, path, outcomes, args, bound) if args.report else None
+    )
+    print(table(rows, header))
+    used = sorted({o.result.rng for o in outcomes})
+    if used != ["threefry"]:
+        print(f"Random numbers: {', '.join(used)} (docs/generators.md); the default is threefry.")
     print(
         f"\n{matched}/{len(outcomes)} checks as expected"
         + (f", {contradictions} contradicted" if contradictions else "")
@@ -107,13 +116,8 @@ def cmd_check(args) -> int:
         + f". Interval: the confidence sequence at the stopping time. Family-wise "
         f"({args.familywise}): P(any wrong verdict) <= {bound:.3g}."
     )
-    if args.json_out:
-        document = check_document(
-            path, outcomes, familywise=args.familywise, family_error_bound=bound
-        )
-        write_or_fail(write_document, args.json_out, document)
-    if args.report:
-        print(f"HTML report: {_write_check_report(args.report, path, outcomes, args, bound)}")
+    if report_file is not None:
+        print(f"HTML report: {report_file}")
     if contradictions:
         return EXIT_FAIL
     return EXIT_UNDECIDED if undecided else EXIT_OK

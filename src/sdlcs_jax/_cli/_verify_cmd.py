@@ -144,6 +144,18 @@ def cmd_verify(args) -> int:
             [*r, _saturation_cell(p, rep)] for r, p, rep in zip(rows, plans, reports, strict=True)
         ]
         header = [*header, "saturated"]
+    # the files first: a stdout closed early (`| head`) loses no sampling
+    if args.json_out:
+        document = verify_document(
+            records,
+            samples=args.samples,
+            seed=args.seed,
+            confidence=args.confidence,
+            events=args.events,
+            contact_model=model.name,
+        )
+        write_or_fail(write_document, args.json_out, document)
+    report_file = _write_report(args.report, files, plans, reports) if args.report else None
     print(table(rows, header))
     print(
         f"\n{args.samples:,} samples per plan, seed {args.seed}, events={args.events}, "
@@ -178,18 +190,8 @@ def cmd_verify(args) -> int:
             "NO_DELTA: the method (nominal, ERM, CCC) promises no violation probability; "
             "judge it with `sdlcs check` and a delta of your own."
         )
-    if args.json_out:
-        document = verify_document(
-            records,
-            samples=args.samples,
-            seed=args.seed,
-            confidence=args.confidence,
-            events=args.events,
-            contact_model=model.name,
-        )
-        write_or_fail(write_document, args.json_out, document)
-    if args.report:
-        print(f"HTML report: {_write_report(args.report, files, plans, reports)}")
+    if report_file is not None:
+        print(f"HTML report: {report_file}")
     if any(r.verdict == FAIL for r in reports) or cert_bad:
         return EXIT_FAIL
     return EXIT_UNDECIDED if any(r.verdict == INCONCLUSIVE for r in reports) else EXIT_OK

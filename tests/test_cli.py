@@ -849,17 +849,25 @@ def test_a_broken_pipe_not_on_stdout_is_a_crash():
     assert lines[0].startswith("sdlcs systems: internal error: BrokenPipeError"), lines
 
 
-def test_closed_stdout_keeps_the_json_file(tmp_path):
-    """`sdlcs verify ... --json F | head -0`: the samples' file is written before the table
-    meets the closed pipe (status 141). Catches: the table printed before the file is
-    written (the BrokenPipeError ends the command first: no file)."""
+@pytest.mark.parametrize("command", ["verify", "check"])
+def test_closed_stdout_keeps_the_json_file(tmp_path, command):
+    """`sdlcs verify|check ... --json F | head -0`: the samples' file is written before the
+    table meets the closed pipe (status 141). Catches: the table printed before the file is
+    written (the BrokenPipeError ends the command first: no file), in either command."""
     out = tmp_path / "v.json"
     plan = STORED / "cartpole_softwalls_miqpcc_d0.02.json"
+    if command == "verify":
+        argv = ["verify", str(plan), "--samples", "2000", "--json", str(out)]
+    else:
+        checks = tmp_path / "checks.toml"
+        checks.write_text(
+            f'[[check]]\nplan = "{plan}"\ndelta = 0.5\nmax_samples = 4000\nexpect = "PASS"\n'
+        )
+        argv = ["check", str(checks), "--json", str(out)]
     read_end, write_end = os.pipe()
     os.close(read_end)
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}  # the table's first line meets the pipe
     try:
-        argv = ["verify", str(plan), "--samples", "2000", "--json", str(out)]
         proc = subprocess.run(
             [str(_sdlcs()), *argv], stdout=write_end, stderr=subprocess.PIPE, text=True, env=env
         )
@@ -867,7 +875,9 @@ def test_closed_stdout_keeps_the_json_file(tmp_path):
         os.close(write_end)
     assert (proc.returncode, proc.stderr) == (141, "")
     document = json.loads(out.read_text())
-    assert document["samples"] == 2000 and len(document["results"]) == 1, document
+    assert document["format"] == f"sdlcs-{'report' if command == 'verify' else 'check'}/1"
+    if command == "verify":
+        assert document["samples"] == 2000 and len(document["results"]) == 1, document
 
 
 def test_solver_help_lists_the_miqp_solvers_without_cvxpy(capsys):

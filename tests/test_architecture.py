@@ -300,6 +300,22 @@ def test_float64_however_the_package_is_entered(first, user):
     assert proc.stdout == f"{bool(first)}\nfloat64 False\nfloat64 {user}\n"
 
 
+def test_a_public_name_is_looked_up_in_the_api_first():
+    """`sdlcs_jax.verify` in a fresh interpreter: found among the API's names, with no search
+    for a submodule `sdlcs_jax.verify` first (a file of that name would shadow the API).
+    Catches: `__getattr__` trying `find_spec` before the public names."""
+    import subprocess
+
+    code = (
+        "import importlib.util as u; seen = []; f = u.find_spec; "
+        "u.find_spec = lambda n, *a: (seen.append(n), f(n, *a))[1]; "
+        "import sdlcs_jax; sdlcs_jax.verify; print('sdlcs_jax.verify' in seen)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-500:]
+    assert proc.stdout == "False\n"
+
+
 def test_the_public_api_loads_on_first_use():
     """`sdlcs_jax.NAME`, `from sdlcs_jax import *` and `dir` give the API of `_api` (every
     public name), and a name not in it is an AttributeError. Catches: a lazy `__getattr__`

@@ -301,15 +301,23 @@ def test_float64_however_the_package_is_entered(first, user):
 
 
 def test_a_public_name_is_looked_up_in_the_api_first():
-    """`sdlcs_jax.verify` in a fresh interpreter: found among the API's names, with no search
-    for a submodule `sdlcs_jax.verify` first (a file of that name would shadow the API).
-    Catches: `__getattr__` trying `find_spec` before the public names."""
+    """Once the API is loaded, `sdlcs_jax.NAME` comes from its names with no search for a
+    submodule `sdlcs_jax.NAME` (a fresh interpreter), and no submodule shadows a public name
+    (where both exist, the name is that module). Catches: `__getattr__` trying `find_spec`
+    before the loaded API's names; a module file named like a public function."""
+    import pkgutil
     import subprocess
 
+    import sdlcs_jax
+    import sdlcs_jax._api as api
+
+    for info in pkgutil.iter_modules(sdlcs_jax.__path__):
+        if info.name in vars(api) and not info.name.startswith("_"):
+            assert getattr(api, info.name) is importlib.import_module(f"sdlcs_jax.{info.name}")
     code = (
         "import importlib.util as u; seen = []; f = u.find_spec; "
         "u.find_spec = lambda n, *a: (seen.append(n), f(n, *a))[1]; "
-        "import sdlcs_jax; sdlcs_jax.verify; print('sdlcs_jax.verify' in seen)"
+        "import sdlcs_jax, sdlcs_jax._api; sdlcs_jax.verify; print('sdlcs_jax.verify' in seen)"
     )
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-500:]

@@ -66,15 +66,22 @@ def __getattr__(name: str):
         if importlib.util.find_spec(f"{__name__}.{name}") is not None:
             return importlib.import_module(f".{name}", __name__)
         raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
+    loaded = _sys.modules.get(f"{__name__}._api")
+    if loaded is not None and not name.startswith("_") and name in vars(loaded):
+        globals().update({k: v for k, v in vars(loaded).items() if not k.startswith("_")})
+        return vars(loaded)[name]  # the public names first, once the API is loaded
+    if name != "__all__" and importlib.util.find_spec(f"{__name__}.{name}") is not None:
+        # a public submodule, itself only: also `from .. import systems` inside the package
+        # while it is being imported (loading the API here would be a circular import); no
+        # submodule shadows a public name (tests/test_architecture.py)
+        return importlib.import_module(f".{name}", __name__)
     api = importlib.import_module("._api", __name__)  # the public API, on first use
     public = {k: v for k, v in vars(api).items() if not k.startswith("_")}
     if name == "__all__":
         return sorted(public)
-    if name in public:  # the public names first
+    if name in public:
         globals().update(public)
         return public[name]
-    if importlib.util.find_spec(f"{__name__}.{name}") is not None:
-        return importlib.import_module(f".{name}", __name__)  # a public submodule
     raise AttributeError(f"module 'sdlcs_jax' has no attribute {name!r}")
 
 

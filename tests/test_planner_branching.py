@@ -107,3 +107,19 @@ def test_state_first_is_refused_with_another_solver():
         assert MIQPSettings(solver=solver).branching == "scip"
     for solver in ("SCIP", "scip"):
         assert MIQPSettings(branching="state_first", solver=solver).branching == "state_first"
+
+
+def test_scip_only_settings_take_the_solver_in_any_case():
+    """`threads` and `race` are SCIP only, as `state_first` is: SCIP named in any case takes
+    them (the planner itself upper-cases the name), another solver is refused.
+
+    Catches: the exact comparison `solver != "SCIP"`, which refused `solver="scip"`.
+    """
+    from sdlcs_jax.planners import MIQPSettings
+
+    assert MIQPSettings(threads=2, solver="scip").threads == 2
+    assert MIQPSettings(race=("erm", "nominal"), solver="scip").race == ("erm", "nominal")
+    with pytest.raises(ValueError, match="threads: SCIP's concurrent solve only"):
+        MIQPSettings(threads=2, solver="cplex")
+    with pytest.raises(ValueError, match="race: SCIP runs"):
+        MIQPSettings(race=("erm", "nominal"), solver="CPLEX")

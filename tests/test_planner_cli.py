@@ -70,3 +70,24 @@ def test_a_missing_default_solver_is_named_as_the_environment(tmp_path, monkeypa
     assert main([*ARGV, "--solver", "GUROBI", "-o", str(tmp_path / "p.json")]) == 2
     assert "argument --solver: solver GUROBI is not installed" in capsys.readouterr().err
     assert not (tmp_path / "p.json").exists()
+
+
+def test_any_command_stopped_by_ctrl_c_exits_130(monkeypatch, capsys):
+    """A Ctrl-C in a command that does not handle it itself (compare, paper-plans, verify,
+    check: `KeyboardInterrupt` out of the command): one line on stderr and 130, not Python's
+    traceback and death by SIGINT, nor a crash's 4.
+
+    Catches: the `except KeyboardInterrupt` in `_cli._main` removed (the test then sees the
+    exception), or the status written as EXIT_CRASH.
+    """
+    import sdlcs_jax._cli as cli
+    import sdlcs_jax._devices as devices
+
+    monkeypatch.setattr(devices, "use_host_devices", lambda *a, **k: None)
+
+    def stopped(args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "cmd_systems", stopped)
+    assert cli.main(["systems"]) == 130
+    assert capsys.readouterr().err.strip() == "sdlcs systems: interrupted"

@@ -13,6 +13,7 @@ from ._check_cmd import cmd_check, cmd_compare
 from ._common import (
     EXIT_CRASH,
     EXIT_FAIL,
+    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_PIPE,
     EXIT_UNDECIDED,
@@ -26,6 +27,7 @@ from ._verify_cmd import cmd_report, cmd_verify
 __all__ = [
     "EXIT_CRASH",
     "EXIT_FAIL",
+    "EXIT_INTERRUPTED",
     "EXIT_OK",
     "EXIT_PIPE",
     "EXIT_UNDECIDED",
@@ -87,6 +89,9 @@ def _main(argv: list[str] | None) -> int:
     except UsageError as exc:
         print(f"sdlcs {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # Ctrl-C in a command that does not handle it (compare, ...)
+        print(f"sdlcs {args.command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except Exception as exc:  # a crash: its own status, never a verdict's
         if isinstance(exc, BrokenPipeError) and stdout_broken():
             raise  # not a crash: main ends as a process killed by SIGPIPE would

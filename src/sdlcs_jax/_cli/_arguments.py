@@ -75,8 +75,9 @@ file, an unknown system, a bad option); 3 undecided: a plan is INCONCLUSIVE (ver
 spent its budget without deciding where a decision was expected (check), and nothing failed;
 4 an internal error (a crash: never a verdict's status; one line on stderr, the traceback
 with --verbose, which every command takes); 141 stdout closed before all was written
-(`sdlcs systems | head -1`): no message, the status of a process killed by SIGPIPE; 130 plan
-stopped by Ctrl-C (the plan so far written where SCIP had one, status "interrupted").
+(`sdlcs systems | head -1`): no message, the status of a process killed by SIGPIPE; 130
+stopped by Ctrl-C (plan: the plan so far written where SCIP had one, status "interrupted";
+any other command: "interrupted" on stderr).
 """
 
 

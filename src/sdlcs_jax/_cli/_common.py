@@ -20,6 +20,10 @@ EXIT_CRASH = 4
 #: stdout closed before the command wrote all of it (`sdlcs systems | head -1`): the status of
 #: a process killed by SIGPIPE, 128 + 13, as a shell reports it; no message
 EXIT_PIPE = 141
+#: Stopped by Ctrl-C (SIGINT): 128 + 2, as a shell reports a process killed by SIGINT; never 0
+#: nor a verdict's status. `sdlcs plan` writes the interrupted plan where the solver had one
+#: (its status says "interrupted"); every other command says "interrupted" on stderr.
+EXIT_INTERRUPTED = 130
 
 
 class UsageError(Exception):

@@ -7,12 +7,7 @@ import sys
 import time
 from pathlib import Path
 
-from ._common import EXIT_FAIL, UsageError, fmt_p, output_ready, write_or_fail
-
-#: `sdlcs plan` stopped by Ctrl-C (SIGINT): 128 + 2, as a shell reports a process killed by
-#: SIGINT; never 0 nor a verdict's status. The interrupted plan, where the solver had one, is
-#: written (its status says "interrupted").
-EXIT_INTERRUPTED = 130
+from ._common import EXIT_FAIL, EXIT_INTERRUPTED, UsageError, fmt_p, output_ready, write_or_fail
 
 
 def _task_options(args) -> dict:

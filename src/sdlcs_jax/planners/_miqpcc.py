@@ -162,7 +162,7 @@ class MIQPSettings(eqx.Module):
             raise TypeError(f"threads: expected a positive integer, got {self.threads!r}")
         if self.threads < 1:
             raise ValueError(f"threads: expected a positive integer, got {self.threads!r}")
-        if self.threads != 1 and self.solver != "SCIP":
+        if self.threads != 1 and str(self.solver).upper() != "SCIP":
             raise ValueError(
                 f"threads: SCIP's concurrent solve only; expected 1 with solver "
                 f"{self.solver!r} (set that solver's own threads in `options`)"
@@ -207,7 +207,7 @@ class MIQPSettings(eqx.Module):
             raise ValueError(
                 f"race: expected two or more different runs of {RACE_RUNS}, got {race!r}"
             )
-        if self.solver != "SCIP" or self.threads != 1:
+        if str(self.solver).upper() != "SCIP" or self.threads != 1:
             raise ValueError(
                 "race: SCIP runs with threads=1 each; expected solver 'SCIP', threads 1"
             )

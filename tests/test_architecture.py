@@ -300,6 +300,22 @@ def test_float64_however_the_package_is_entered(first, user):
     assert proc.stdout == f"{bool(first)}\nfloat64 False\nfloat64 {user}\n"
 
 
+def test_float64_after_a_find_spec_of_jax():
+    """A `importlib.util.find_spec("jax")` between `import sdlcs_jax` and the first `import
+    jax` (libraries probe for JAX that way: jaxtyping does) runs no module: the hook must still
+    be there for the import that follows. Catches: the finder removing itself on its first
+    `find_spec` rather than once JAX has run (it was so: float32 after the probe)."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    code = "import importlib.util, sdlcs_jax; importlib.util.find_spec('jax'); "
+    code += "import jax.numpy as jnp; print(jnp.asarray(0.1).dtype)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr[-500:]
+    assert proc.stdout == "float64\n"
+
+
 def test_a_public_name_is_looked_up_in_the_api_first():
     """Once the API is loaded, `sdlcs_jax.NAME` comes from its names with no search for a
     submodule `sdlcs_jax.NAME` (a fresh interpreter), and no submodule shadows a public name

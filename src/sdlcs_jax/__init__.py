@@ -19,22 +19,33 @@ from typing import TYPE_CHECKING
 
 class _X64OnImport:
     """A `sys.meta_path` finder for "jax" only: the spec the other finders give, with a
-    loader that turns 64-bit on once the module has run; it removes itself on first use."""
+    loader that turns 64-bit on once the module has run. It stays in place until then (a
+    mere `importlib.util.find_spec("jax")`, which runs no module, must not use it up), and
+    removes itself when the module has run."""
+
+    def __init__(self) -> None:
+        self._finding = False  # its own `find_spec("jax")` below asks the other finders
 
     def find_spec(self, fullname, path=None, target=None):
-        if fullname != "jax":
+        if fullname != "jax" or self._finding:
             return None
-        if self in _sys.meta_path:
-            _sys.meta_path.remove(self)
         import importlib.util
 
-        spec = importlib.util.find_spec("jax")  # the other finders (this one is gone)
+        self._finding = True
+        try:
+            spec = importlib.util.find_spec("jax")  # the other finders (this one says None)
+        finally:
+            self._finding = False
         exec_module = getattr(spec.loader, "exec_module", None) if spec else None
         if exec_module is None:
             return spec
 
         def exec_then_x64(module, _exec=exec_module):
-            _exec(module)
+            try:
+                _exec(module)
+            finally:
+                if self in _sys.meta_path:
+                    _sys.meta_path.remove(self)
             module.config.update("jax_enable_x64", True)
 
         spec.loader.exec_module = exec_then_x64  # this spec's loader object only

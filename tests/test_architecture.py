@@ -29,6 +29,14 @@ def _module_name(path: Path, root: Path) -> tuple[str, bool]:
     return ".".join(parts), False
 
 
+def _from_target(node: ast.ImportFrom, package: str) -> str:
+    """The module `from X import ...` reads from, relative levels resolved against `package`."""
+    if not node.level:
+        return node.module or ""
+    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def imports(root: Path, top: str = "sdlcs_jax") -> list[tuple[str, str]]:
     """Every import of `top` under `root`, relative ones resolved: (importer, dotted name);
     `from a.b import c` gives `a.b.c` (a name or a module)."""
@@ -38,11 +46,7 @@ def imports(root: Path, top: str = "sdlcs_jax") -> list[tuple[str, str]]:
         package = importer if is_package else importer.rpartition(".")[0]
         for node in ast.walk(ast.parse(f.read_text(), str(f))):
             if isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    target = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    target = node.module or ""
+                target = _from_target(node, package)
                 dotted = [f"{target}.{a.name}" for a in node.names]
             elif isinstance(node, ast.Import):
                 dotted = [a.name for a in node.names]
@@ -108,11 +112,7 @@ def private_attributes(root: Path, top: str = "sdlcs_jax") -> list[tuple[str, st
         bound: dict[str, str] = {}  # local name -> the module it holds
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    target = ".".join(base + ([node.module] if node.module else []))
-                else:
-                    target = node.module or ""
+                target = _from_target(node, package)
                 for a in node.names:
                     if f"{target}.{a.name}" in modules:
                         bound[a.asname or a.name] = f"{target}.{a.name}"

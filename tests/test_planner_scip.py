@@ -1,6 +1,7 @@
 """The SCIP adapter on cvxpy's public problem data (planners/miqp/_scip.py): the model it
 makes solves to cvxpy's own SCIP optimum, and a start solution is SCIP's first incumbent."""
 
+import contextlib
 import warnings
 
 import cvxpy as cp
@@ -238,6 +239,29 @@ def test_optimal_only_where_the_returned_points_gap_proves_mip_gap(monkeypatch):
     assert 9e-4 < plan.gap < 1.1e-3
 
 
+@contextlib.contextmanager
+def sigint_at_first_incumbent():
+    """A `progress` callback that sends this process SIGINT at SCIP's first incumbent, with a
+    Python handler standing by so that a stray SIGINT cannot end the test session; yields
+    `(progress, sent, stray)`: the times sent, and the SIGINTs Python saw."""
+    import os
+    import signal
+
+    sent: list = []
+    stray: list = []
+
+    def progress(p) -> None:
+        if not sent and np.isfinite(p.incumbent):
+            sent.append(p.elapsed)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    old = signal.signal(signal.SIGINT, lambda *_: stray.append(1))
+    try:
+        yield progress, sent, stray
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
 def test_an_interrupted_first_solve_ends_the_solve():
     """SIGINT during the first (warm-start) solve: SCIP takes it itself ("interrupted") and
     Python never sees it, so the planner must stop there: one stage, the plan's status
@@ -248,24 +272,11 @@ def test_an_interrupted_first_solve_ends_the_solve():
     Catches: the second solve started after the interrupt (found: Ctrl-C in the first
     0.25 s was swallowed and the 60 s second solve ran on).
     """
-    import os
-    import signal
-
     from sdlcs_jax.planners import plan_miqpcc
 
     system, task = systems.get("sliding_box", delta=0.5)
-    sent, stray = [], []
-
-    def progress(p) -> None:
-        if not sent and np.isfinite(p.incumbent):
-            sent.append(p.elapsed)
-            os.kill(os.getpid(), signal.SIGINT)
-
-    old = signal.signal(signal.SIGINT, lambda *_: stray.append(1))
-    try:
+    with sigint_at_first_incumbent() as (progress, sent, stray):
         plan = plan_miqpcc(system, task, time_limit=40, warm_start_time=20, progress=progress)
-    finally:
-        signal.signal(signal.SIGINT, old)
     assert sent and not stray
     (stage,) = plan.settings["stages"]
     assert stage["status"] == "interrupted" and plan.status == "interrupted"
@@ -281,14 +292,11 @@ def test_an_interrupted_solve_ends_a_fixed_point(loop, monkeypatch):
     Catches: the fixed point's loop not looking at the status and re-planning after a Ctrl-C
     (review #2: `sigma_x_solve_times` showed more solves after the SIGINT).
     """
-    import os
-    import signal
-
     from sdlcs_jax.planners import plan_miqpcc
     from sdlcs_jax.planners.miqp import _replan
 
     system, task = systems.get("sliding_box", delta=0.5)
-    sent, stray, calls = [], [], []
+    calls = []
     real = _replan.solve_miqp
 
     def counted(*args, **kwargs):
@@ -296,17 +304,8 @@ def test_an_interrupted_solve_ends_a_fixed_point(loop, monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(_replan, "solve_miqp", counted)
-
-    def progress(p) -> None:
-        if not sent and np.isfinite(p.incumbent):
-            sent.append(p.elapsed)
-            os.kill(os.getpid(), signal.SIGINT)
-
-    old = signal.signal(signal.SIGINT, lambda *_: stray.append(1))
-    try:
+    with sigint_at_first_incumbent() as (progress, sent, stray):
         with pytest.raises(KeyboardInterrupt, match="interrupted"):
             plan_miqpcc(system, task, time_limit=40, warm_start_time=20, progress=progress, **loop)
-    finally:
-        signal.signal(signal.SIGINT, old)
     assert sent and not stray
     assert calls == [True]  # the paper's first plan only: no re-plan after the interrupt

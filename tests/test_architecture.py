@@ -150,15 +150,22 @@ def test_no_private_name_is_imported_across_packages():
     assert all((imp, name) in {(f[0], f[1]) for f in every} for imp, name in ALLOWED)  # none stale
 
 
-def test_the_scan_finds_each_kind_of_crossing(tmp_path):
-    """The scan itself on a small tree with one crossing of each kind and allowed imports
-    (a package's own private module, the root's private modules from anywhere below it)."""
+def _small_tree(tmp_path: Path) -> Path:
+    """`sdlcs_jax/` with `sub/` and `other/` packages, `_core.py` (VALUE, _helper) and
+    `sub/_impl.py` (X): the scans' test tree; the tests add the importing modules."""
     pkg = tmp_path / "sdlcs_jax"
     for d in (pkg, pkg / "sub", pkg / "other"):
         d.mkdir()
         (d / "__init__.py").write_text("")
     (pkg / "_core.py").write_text("VALUE = 1\n_helper = 2\n")
     (pkg / "sub" / "_impl.py").write_text("X = 1\n")
+    return pkg
+
+
+def test_the_scan_finds_each_kind_of_crossing(tmp_path):
+    """The scan itself on a small tree with one crossing of each kind and allowed imports
+    (a package's own private module, the root's private modules from anywhere below it)."""
+    pkg = _small_tree(tmp_path)
     (pkg / "sub" / "api.py").write_text("from ._impl import X\nfrom .._core import VALUE\n")
     (pkg / "other" / "bad.py").write_text(
         "from ..sub._impl import X\nfrom .._core import _helper\nimport sdlcs_jax.sub._impl\n"
@@ -176,12 +183,7 @@ def test_the_scan_finds_private_names_reached_through_a_module(tmp_path):
     then `c._helper`; `import sdlcs_jax._core` then `sdlcs_jax._core._helper`), a package's
     private module through its parent (`sub._impl`); not a public name through a private
     module of an enclosing package, nor a module's own names, nor another package's names."""
-    pkg = tmp_path / "sdlcs_jax"
-    for d in (pkg, pkg / "sub", pkg / "other"):
-        d.mkdir()
-        (d / "__init__.py").write_text("")
-    (pkg / "_core.py").write_text("VALUE = 1\n_helper = 2\n")
-    (pkg / "sub" / "_impl.py").write_text("X = 1\n")
+    pkg = _small_tree(tmp_path)
     (pkg / "sub" / "api.py").write_text(
         "from . import _impl\nfrom .. import _core\nimport numpy as np\n"
         "A = _impl.X + _core.VALUE + np._private\n"

@@ -25,7 +25,7 @@ import math
 import time
 from collections.abc import Callable
 
-from ._scip import Progress
+from ._scip import Progress, scip_finite
 from ._solvers import UNVERIFIED, SolveInfo, relative_gap
 
 __all__ = ["Carried"]
@@ -53,8 +53,8 @@ class Carried:
     def stage(self, info: SolveInfo) -> None:
         """A solver stage ended with `info` (its dual bound, where it has one, is kept if
         better)."""
-        bound = info.dual_bound
-        if bound is not None and math.isfinite(bound) and abs(bound) < 1e19:
+        bound = None if info.dual_bound is None else scip_finite(info.dual_bound)
+        if bound is not None and math.isfinite(bound):
             if bound > self.bound:
                 self.bound, self.bound_stage = float(bound), self._stages
         self._stages += 1

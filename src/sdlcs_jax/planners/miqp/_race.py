@@ -51,7 +51,7 @@ from ..._plan import Plan
 from ..._task import Task
 from ._problem_data import allocation_data, system_data, task_data
 from ._race_pool import JOBS, Worker, race_processes, shutdown_race_workers, workers
-from ._scip import Progress
+from ._scip import Progress, scip_finite
 from ._solvers import UNVERIFIED, relative_gap
 
 __all__ = [
@@ -296,7 +296,8 @@ def _incumbent(child: _Child) -> float:
 def _final_bound(result: dict[str, Any]) -> float | None:
     """A finished run's final dual bound (None: SCIP had none, its +-1e20)."""
     final = result["settings"].get("dual_bound")
-    return None if final is None or not abs(final) < 1e19 else float(final)
+    final = None if final is None else scip_finite(final)
+    return final if final is not None and math.isfinite(final) else None
 
 
 def _bound(child: _Child) -> float:

@@ -78,8 +78,9 @@ def _gap(primal: float, dual: float) -> float:
     return float(diff / abs(primal)) if primal != 0 else float("inf")
 
 
-def _finite(value: float) -> float:
-    """SCIP's +-1e20 (no solution, no bound) as +-inf."""
+def scip_finite(value: float) -> float:
+    """SCIP's +-1e20 (no solution, no bound) as +-inf: the one reading of SCIP's infinity
+    (`_solvers`, `_carry`, `_race` call it)."""
     value = float(value)
     return value if abs(value) < 1e19 else float(np.copysign(np.inf, value))
 
@@ -115,10 +116,10 @@ def _event_handler(progress: Callable[[Progress], None] | None, every: float):
             m = self.model
             now = float(m.getSolvingTime())
             new_sol = event.getType() == SCIP_EVENTTYPE.BESTSOLFOUND
-            primal = _finite(m.getSolObjVal(m.getBestSol())) if m.getNSols() else np.inf
+            primal = scip_finite(m.getSolObjVal(m.getBestSol())) if m.getNSols() else np.inf
             if new_sol and np.isfinite(primal):
                 self.incumbents.append((now, primal))
-            dual = _finite(m.getDualbound())
+            dual = scip_finite(m.getDualbound())
             if np.isfinite(dual) and (not self.bounds or dual > self.bounds[-1][1]):
                 self.bounds.append((now, dual))
             if progress is not None and (new_sol or now - self.last_report >= every):

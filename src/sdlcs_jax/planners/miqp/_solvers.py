@@ -19,7 +19,7 @@ import cvxpy as cp
 import numpy as np
 
 from ..._errors import PlanningError, SolverMissingError
-from ._scip import Progress, solve_scip
+from ._scip import Progress, scip_finite, solve_scip
 
 __all__ = [
     "MIQP_SOLVERS",
@@ -150,12 +150,6 @@ def raise_if_interrupted(plan, what: str):
     return plan
 
 
-def _scip_finite(value: float) -> float:
-    """SCIP's +-1e20 (no solution, no bound yet) as +-inf."""
-    value = float(value)
-    return value if abs(value) < 1e19 else float(np.copysign(np.inf, value))
-
-
 def scip_status(
     model, mip_gap: float, *, concurrent: bool = False
 ) -> tuple[str, float, int | None, float, float]:
@@ -169,10 +163,10 @@ def scip_status(
     scip_status = model.getStatus()
     status = _SCIP_STATUS.get(scip_status, scip_status)
     nodes = int(model.getNNodes())
-    dual = _scip_finite(model.getDualbound())
+    dual = scip_finite(model.getDualbound())
     if model.getNSols() == 0:
         return status, float("inf"), nodes, float("inf"), dual
-    primal = _scip_finite(model.getPrimalbound())
+    primal = scip_finite(model.getPrimalbound())
     gap = relative_gap(primal, dual)
     if concurrent and status == "optimal" and not gap <= mip_gap:
         status = UNVERIFIED
@@ -338,5 +332,5 @@ def _solve_cplex(
         return None
     if isinstance(problem.objective, cp.Maximize):
         return None  # the bound's sign and offset are not mapped for a maximisation
-    bound += offset
-    return bound if np.isfinite(bound) and abs(bound) < 1e19 else None
+    bound = scip_finite(bound + offset)
+    return bound if np.isfinite(bound) else None
